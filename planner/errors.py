@@ -1,0 +1,75 @@
+"""Exceptions of the planner: one root, and a subclass for each thing that can go wrong.
+
+Every error names what was wrong (the key, joint or rule), the offending value, and what is allowed, so
+that a caller can log it or show it without re-deriving the context.
+"""
+
+from __future__ import annotations
+
+
+class PlannerError(Exception):
+    """Root of every error raised by `planner`."""
+
+
+class InvalidInput(PlannerError, ValueError):
+    """An argument has the wrong shape or type, is not finite, or is not a valid transform."""
+
+
+class ConfigError(PlannerError, ValueError):
+    """A configuration value is missing, of the wrong type, unknown or out of range.
+
+    Attributes:
+        key_path: dotted path of the offending key, e.g. ``joints[2].lower``.
+        value: the offending value (``None`` if missing).
+        allowed: a human-readable description of what is allowed.
+    """
+
+    def __init__(self, key_path: str, value: object, allowed: str) -> None:
+        self.key_path = key_path
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"config key {key_path!r} = {value!r}: expected {allowed}")
+
+
+class Unreachable(PlannerError):
+    """A target cannot be reached within the PSM's joint limits or its RCM safety rules."""
+
+
+class JointLimitError(Unreachable):
+    """A joint value needed for the target lies outside that joint's range.
+
+    Attributes:
+        joint: the joint's name, e.g. ``wrist_pitch``.
+        value: the value that was needed [rad or m].
+        lower, upper: the allowed range [rad or m].
+    """
+
+    def __init__(self, joint: str, value: float, lower: float, upper: float, context: str = "") -> None:
+        self.joint = joint
+        self.value = value
+        self.lower = lower
+        self.upper = upper
+        where = f" ({context})" if context else ""
+        super().__init__(
+            f"joint {joint!r} would need {value:.6g}, outside its limits [{lower:.6g}, {upper:.6g}]{where}"
+        )
+
+
+class RCMLimitError(Unreachable):
+    """A target breaks a remote-centre-of-motion safety rule.
+
+    Attributes:
+        rule: the rule's name, e.g. ``min_insertion`` or ``min_goal_distance_from_rcm``.
+        value: the value the target implies [m].
+        limit: the rule's bound [m].
+    """
+
+    def __init__(self, rule: str, value: float, limit: float, meaning: str) -> None:
+        self.rule = rule
+        self.value = value
+        self.limit = limit
+        super().__init__(f"RCM rule {rule!r} broken: {meaning} is {value:.6g} m, must be >= {limit:.6g} m")
+
+
+class TrajectoryError(PlannerError):
+    """The trajectory generator could not produce a trajectory (Ruckig returned an error)."""
