@@ -1,0 +1,179 @@
+"""The kinematics dry run: the paper's three-step grasp path, planned and checked without a simulator.
+
+For each trial, the target is one "ideal position" of the paper's Table I (RCM frame) with the home
+orientation. Both IK methods solve the pre-grasp and grasp poses, Ruckig times the path home ->
+pre-grasp -> grasp (jaw open) -> close jaw -> home under the dVRK limits, and FK along the sampled path
+checks it. This proves the planning chain is consistent; it says nothing about physical accuracy, which
+needs the simulator (issue 4) and the experiment configs (issue 7).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from experiments.config import as_dict
+from experiments.results import CONFIG_FILE, SUMMARY_FILE, TrialLog, write_json
+from planner.frames import transform
+from planner.ik import analytic_ik, dls_ik
+from planner.kinematics import PSM
+from planner.psm_params import CONFIG_DIR
+from planner.trajectory import MotionLimits, TrajectoryPlanner
+
+PAPER_REFERENCE = CONFIG_DIR / "paper_reference.yaml"
+
+
+@dataclass(frozen=True)
+class DryRunConfig:
+    job: Literal["kinematics_dry_run"]
+    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
+    trials: int = field(default=15, metadata={"range": (1, 10_000)})
+    control_rate_hz: float = field(default=1000.0, metadata={"range": (1.0, 10_000.0)})
+    pregrasp_backoff_m: float = field(default=0.010, metadata={"range": (0.0, 0.05)})
+    jaw_open_rad: float = field(default=1.047, metadata={"range": (-0.698, 1.396)})
+    jaw_closed_rad: float = field(default=-0.349, metadata={"range": (-0.698, 1.396)})
+    dls_seed_noise_rad: float = field(default=0.1, metadata={"range": (0.0, 0.5)})
+
+
+def table1_ideal_m() -> np.ndarray:
+    doc = yaml.safe_load(PAPER_REFERENCE.read_text())
+    return np.array(doc["table1"]["ideal_position_mm"], dtype=float) / 1000.0
+
+
+def run_trial(psm: PSM, planner: TrajectoryPlanner, cfg: DryRunConfig, index: int, p_goal: np.ndarray,
+              rng: np.random.Generator) -> tuple[dict[str, Any], np.ndarray]:
+    R_home = psm.fk(psm.q_home)[:3, :3]
+    T_grasp = transform(R_home, p_goal)
+    # Pre-grasp: backed off along the tool's approach axis (tip z) by pregrasp_backoff_m.
+    T_pre = transform(R_home, p_goal - cfg.pregrasp_backoff_m * R_home[:, 2])
+
+    t0 = time.perf_counter()
+    q_grasp = analytic_ik(psm, T_grasp)
+    q_pre = analytic_ik(psm, T_pre)
+    t_analytic = (time.perf_counter() - t0) / 2
+
+    noise = rng.uniform(-cfg.dls_seed_noise_rad, cfg.dls_seed_noise_rad, psm.n_joints)
+    noise[psm.insertion_index] *= 0.1  # rad -> m at a 0.1 m lever
+    seed = np.clip(psm.q_home + noise, psm.cartesian_lower, psm.upper)
+    t0 = time.perf_counter()
+    dls = dls_ik(psm, T_grasp, seed)
+    t_dls = time.perf_counter() - t0
+    dls.raise_if_failed(psm)
+
+    home7 = np.append(psm.q_home, 0.0)
+    pre7 = np.append(q_pre, cfg.jaw_open_rad)
+    grasp_open = np.append(q_grasp, cfg.jaw_open_rad)
+    grasp_closed = np.append(q_grasp, cfg.jaw_closed_rad)
+    closed_home = np.append(psm.q_home, cfg.jaw_closed_rad)
+    traj = planner.through_waypoints([home7, pre7, grasp_open, grasp_closed, closed_home])
+    samples = traj.sample(cfg.control_rate_hz)
+    tips = np.array([psm.fk(q[:6])[:3, 3] for q in samples.q])
+
+    lim = planner.limits
+    grasp_time = float(traj.segment_start_times[2])
+    k_grasp = int(np.argmin(np.abs(samples.t - grasp_time)))
+    record = {
+        "trial": index,
+        "table1_row": index % 15 + 1,
+        "goal_rc_mm": (p_goal * 1000).round(3).tolist(),
+        "q_grasp": q_grasp.tolist(),
+        "analytic_vs_dls_max_joint_diff": float(np.abs(dls.q - q_grasp).max()),
+        "dls_iterations": dls.iterations,
+        "dls_status": dls.status.value,
+        "tip_error_at_grasp_mm": float(np.linalg.norm(tips[k_grasp] - p_goal) * 1000),
+        "path_duration_s": traj.duration,
+        "segment_durations_s": traj.segment_durations.tolist(),
+        "peak_velocity_fraction": float(np.max(np.abs(samples.qd) / lim.max_velocity)),
+        "peak_acceleration_fraction": float(np.max(np.abs(samples.qdd) / lim.max_acceleration)),
+        "min_insertion_m": float(samples.q[:, psm.insertion_index].min()),
+        "samples": int(samples.t.size),
+        "analytic_ik_s": t_analytic,
+        "dls_ik_s": t_dls,
+    }
+    return record, tips
+
+
+def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
+    def stat(key: str) -> dict[str, float]:
+        v = np.array([r[key] for r in records], dtype=float)
+        return {"median": float(np.median(v)), "max": float(v.max()), "min": float(v.min())}
+
+    return {
+        "trials": len(records),
+        "path_duration_s": stat("path_duration_s"),
+        "tip_error_at_grasp_mm": stat("tip_error_at_grasp_mm"),
+        "analytic_vs_dls_max_joint_diff": stat("analytic_vs_dls_max_joint_diff"),
+        "dls_iterations": stat("dls_iterations"),
+        "peak_velocity_fraction": stat("peak_velocity_fraction"),
+        "min_insertion_m": stat("min_insertion_m"),
+        "note": "nominal kinematics only (no simulator yet): errors are planning consistency, not accuracy",
+    }
+
+
+def plot(path: Path, tips_by_trial: dict[int, np.ndarray], goals: np.ndarray, psm: PSM,
+         planner: TrajectoryPlanner, cfg: DryRunConfig) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(12, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for tips in tips_by_trial.values():
+        ax.plot(*(tips * 1000).T, lw=0.8)
+    ax.scatter(*(goals * 1000).T, c="k", marker="x", label="Table I ideal positions")
+    home = psm.fk(psm.q_home)[:3, 3] * 1000
+    ax.scatter(*home, c="tab:orange", s=40, label="home")
+    ax.set(xlabel="x_rc [mm]", ylabel="y_rc [mm]", zlabel="z_rc [mm]", title="Tool-tip paths in /rc")
+    ax.legend(loc="upper left", fontsize=8)
+
+    ax2 = fig.add_subplot(1, 2, 2)
+    first = min(tips_by_trial)
+    goal = goals[first % len(goals)]
+    R_home = psm.fk(psm.q_home)[:3, :3]
+    q_g = analytic_ik(psm, transform(R_home, goal))
+    q_p = analytic_ik(psm, transform(R_home, goal - cfg.pregrasp_backoff_m * R_home[:, 2]))
+    W = [np.append(psm.q_home, 0.0), np.append(q_p, cfg.jaw_open_rad), np.append(q_g, cfg.jaw_open_rad),
+         np.append(q_g, cfg.jaw_closed_rad), np.append(psm.q_home, cfg.jaw_closed_rad)]
+    traj = planner.through_waypoints(W)
+    s = traj.sample(cfg.control_rate_hz)
+    lim = planner.limits
+    for i, name in enumerate(lim.names):
+        ax2.plot(s.t, s.qd[:, i] / lim.max_velocity[i], label=name)
+    for t0 in traj.segment_start_times[1:]:
+        ax2.axvline(t0, c="grey", lw=0.5, ls="--")
+    ax2.set(xlabel="t [s]", ylabel="joint velocity / dVRK limit", ylim=(-1.05, 1.05),
+            title=f"Trial {first}: home, pre-grasp, grasp, close, home ({traj.duration:.2f} s)")
+    ax2.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(cfg: DryRunConfig, out: Path, resume: bool) -> dict[str, Any]:
+    psm = PSM.default()
+    planner = TrajectoryPlanner(MotionLimits.for_psm(psm))
+    goals = table1_ideal_m()
+    log = TrialLog(out, resume)
+    write_json(out / CONFIG_FILE, as_dict(cfg))
+    tips_by_trial: dict[int, np.ndarray] = {}
+    for i in range(cfg.trials):
+        rng = np.random.default_rng([cfg.seed, i])  # per-trial stream: resumed runs draw the same numbers
+        if i in log.done:
+            continue
+        record, tips = run_trial(psm, planner, cfg, i, goals[i % len(goals)], rng)
+        log.append(record)
+        tips_by_trial[i] = tips
+        print(f"trial {i + 1:3d}/{cfg.trials}  Table I row {record['table1_row']:2d}  "
+              f"path {record['path_duration_s']:.2f} s  DLS {record['dls_iterations']:2d} it  "
+              f"tip error at grasp {record['tip_error_at_grasp_mm']:.2e} mm", flush=True)
+    summary = summarise(log.records)
+    write_json(out / SUMMARY_FILE, summary)
+    if tips_by_trial:
+        plot(out / "dry_run.png", tips_by_trial, goals, psm, planner, cfg)
+    return summary

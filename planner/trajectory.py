@@ -1,0 +1,202 @@
+"""Jerk-limited joint trajectories with Ruckig, chained through waypoints and sampled at a control rate.
+
+The PyPI Ruckig wheel sends intermediate-waypoint problems to a cloud service, which does not work
+offline (../shared/notes/stack.md), so a path through waypoints is a chain of state-to-state segments:
+rest-to-rest by default, which is also the paper's three-step path (home, pre-grasp, grasp, home).
+
+The limits are the dVRK's ``move_jp`` velocity and acceleration limits from the PSM config, with the
+jerk limit chosen there (max_acceleration / 0.1 s; the dVRK publishes none).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
+
+from planner.checks import as_vector
+from planner.errors import InvalidInput, JointLimitError, TrajectoryError
+from planner.kinematics import PSM
+
+JAW_NAME = "jaw"
+
+
+def _frozen(x: ArrayLike) -> NDArray[np.float64]:
+    a = np.array(x, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    """Per-DoF position range and velocity, acceleration and jerk limits [rad or m, per s^k]."""
+
+    names: tuple[str, ...]
+    lower: NDArray[np.float64]
+    upper: NDArray[np.float64]
+    max_velocity: NDArray[np.float64]
+    max_acceleration: NDArray[np.float64]
+    max_jerk: NDArray[np.float64]
+
+    @property
+    def n_dof(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def for_psm(cls, psm: PSM, include_jaw: bool = True) -> MotionLimits:
+        """The PSM's 6 joints, and the jaw as a 7th DoF when `include_jaw` (the dVRK moves both)."""
+        jaw = psm.params.jaw
+        extra = [(JAW_NAME, jaw.lower, jaw.upper, jaw.max_velocity, jaw.max_acceleration, jaw.max_jerk)]
+        rows = [(j.name, j.lower, j.upper, j.max_velocity, j.max_acceleration, j.max_jerk) for j in psm.params.joints]
+        rows += extra if include_jaw else []
+        cols = list(zip(*rows, strict=True))
+        return cls(tuple(cols[0]), *(_frozen(c) for c in cols[1:]))
+
+
+@dataclass(frozen=True)
+class JointState:
+    """Position, velocity and acceleration of every DoF at one instant."""
+
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    qdd: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TrajectorySamples:
+    """A trajectory sampled at a fixed rate: times (k,) [s] and states (k, n). The last sample is the end."""
+
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    qdd: NDArray[np.float64]
+
+
+class JointTrajectory:
+    """A chain of Ruckig segments, played back by time from 0 to `duration` [s]."""
+
+    def __init__(self, segments: list[Trajectory], limits: MotionLimits) -> None:
+        if not segments:
+            raise InvalidInput("a JointTrajectory needs at least one segment")
+        self._segments = segments
+        self.limits = limits
+        durations = np.array([s.duration for s in segments])
+        self.segment_start_times = _frozen(np.concatenate(([0.0], np.cumsum(durations)[:-1])))
+        self.segment_durations = _frozen(durations)
+        self.duration = float(durations.sum())
+
+    @property
+    def n_segments(self) -> int:
+        return len(self._segments)
+
+    def at_time(self, t: float) -> JointState:
+        """The state at time `t` [s], 0 <= t <= duration; outside that range raises `InvalidInput`."""
+        if not (math.isfinite(t) and -1e-12 <= t <= self.duration + 1e-12):
+            raise InvalidInput(f"t = {t!r} s is outside the trajectory's time range [0, {self.duration:.6g}]")
+        k = int(np.searchsorted(self.segment_start_times, t, side="right")) - 1
+        k = min(max(k, 0), self.n_segments - 1)
+        local = min(max(t - self.segment_start_times[k], 0.0), self.segment_durations[k])
+        q, qd, qdd = self._segments[k].at_time(local)
+        return JointState(np.array(q), np.array(qd), np.array(qdd))
+
+    def sample(self, rate_hz: float) -> TrajectorySamples:
+        """Samples every ``1 / rate_hz`` s from 0, plus the exact end state as the last sample."""
+        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+            raise InvalidInput(f"rate_hz = {rate_hz!r}: must be finite and > 0")
+        dt = 1.0 / rate_hz
+        n = math.floor(self.duration / dt + 1e-9) + 1
+        t = np.arange(n) * dt
+        if self.duration - t[-1] > 1e-12:
+            t = np.append(t, self.duration)
+        else:
+            t[-1] = self.duration
+        out = np.empty((3, t.size, self.limits.n_dof))
+        seg = np.clip(np.searchsorted(self.segment_start_times, t, side="right") - 1, 0, self.n_segments - 1)
+        for i, (ti, k) in enumerate(zip(t.tolist(), seg.tolist(), strict=True)):
+            local = min(max(ti - self.segment_start_times[k], 0.0), self.segment_durations[k])
+            out[0, i], out[1, i], out[2, i] = self._segments[k].at_time(local)
+        return TrajectorySamples(t=t, q=out[0], qd=out[1], qdd=out[2])
+
+
+class TrajectoryPlanner:
+    """Plans Ruckig segments under fixed `MotionLimits`; reuses one Ruckig instance (no per-call setup)."""
+
+    def __init__(self, limits: MotionLimits) -> None:
+        self.limits = limits
+        n = limits.n_dof
+        self._otg = Ruckig(n)
+        self._input = InputParameter(n)
+        self._input.max_velocity = limits.max_velocity.tolist()
+        self._input.max_acceleration = limits.max_acceleration.tolist()
+        self._input.max_jerk = limits.max_jerk.tolist()
+        self._zero = np.zeros(n)
+
+    def _check_position(self, q: NDArray[np.float64], what: str) -> None:
+        lim = self.limits
+        for i in range(lim.n_dof):
+            if not lim.lower[i] <= q[i] <= lim.upper[i]:
+                raise JointLimitError(lim.names[i], float(q[i]), float(lim.lower[i]), float(lim.upper[i]), what)
+
+    def _check_derivative(self, v: NDArray[np.float64], bound: NDArray[np.float64], what: str) -> None:
+        for i in range(self.limits.n_dof):
+            if abs(v[i]) > bound[i]:
+                raise InvalidInput(
+                    f"{what}[{i}] ({self.limits.names[i]}) = {v[i]:.6g} exceeds its limit +-{bound[i]:.6g}"
+                )
+
+    def segment(
+        self, start: JointState, target: ArrayLike, target_velocity: ArrayLike | None = None
+    ) -> Trajectory:
+        """One time-optimal jerk-limited segment from `start` to `target` (at rest unless told otherwise).
+
+        Raises `JointLimitError` if the segment would pass outside a position limit (possible only when
+        it starts or ends moving), `InvalidInput` for malformed or out-of-limit states.
+        """
+        n = self.limits.n_dof
+        q0 = as_vector(start.q, n, "start.q")
+        v0 = as_vector(start.qd, n, "start.qd")
+        a0 = as_vector(start.qdd, n, "start.qdd")
+        q1 = as_vector(target, n, "target")
+        v1 = self._zero if target_velocity is None else as_vector(target_velocity, n, "target_velocity")
+        self._check_position(q0, "trajectory start")
+        self._check_position(q1, "trajectory target")
+        self._check_derivative(v0, self.limits.max_velocity, "start.qd")
+        self._check_derivative(a0, self.limits.max_acceleration, "start.qdd")
+        self._check_derivative(v1, self.limits.max_velocity, "target_velocity")
+
+        inp = self._input
+        inp.current_position = q0.tolist()
+        inp.current_velocity = v0.tolist()
+        inp.current_acceleration = a0.tolist()
+        inp.target_position = q1.tolist()
+        inp.target_velocity = v1.tolist()
+        inp.target_acceleration = self._zero.tolist()
+        traj = Trajectory(n)
+        try:
+            result = self._otg.calculate(inp, traj)
+        except RuckigError as exc:
+            raise TrajectoryError(f"Ruckig rejected the segment: {exc}") from exc
+        if result not in (Result.Working, Result.Finished):
+            raise TrajectoryError(f"Ruckig returned {result.name} for the segment")
+        for i, ext in enumerate(traj.position_extrema):
+            lo, hi = self.limits.lower[i], self.limits.upper[i]
+            if ext.min < lo or ext.max > hi:
+                bad = ext.min if ext.min < lo else ext.max
+                raise JointLimitError(self.limits.names[i], bad, float(lo), float(hi), "overshoot inside segment")
+        return traj
+
+    def through_waypoints(self, waypoints: ArrayLike) -> JointTrajectory:
+        """Rest-to-rest segments through the rows of `waypoints` (k >= 2, n): a stop at each waypoint."""
+        W = np.asarray(waypoints, dtype=np.float64)
+        if W.ndim != 2 or W.shape[1] != self.limits.n_dof or W.shape[0] < 2:
+            raise InvalidInput(f"waypoints must have shape (k >= 2, {self.limits.n_dof}), got {W.shape}")
+        for k, w in enumerate(W):
+            if not np.isfinite(w).all():
+                raise InvalidInput(f"waypoint {k} is not finite: {w.tolist()}")
+            self._check_position(w, f"waypoint {k}")
+        rest = self._zero
+        segments = [self.segment(JointState(W[k], rest, rest), W[k + 1]) for k in range(W.shape[0] - 1)]
+        return JointTrajectory(segments, self.limits)

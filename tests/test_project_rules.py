@@ -1,0 +1,52 @@
+"""Project-wide rules that code review alone would miss: import directions, headless OpenCV."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+PACKAGES = ("planner", "servo", "estimation", "sim_bridge", "experiments")
+SIMULATOR = ("mujoco", "robosuite")
+
+# DEVELOPERS.md: which project packages each package may import.
+ALLOWED = {
+    "experiments": {"servo", "planner", "estimation", "sim_bridge"},
+    "servo": {"planner", "estimation"},
+    "sim_bridge": {"planner"},
+    "estimation": set(),
+    "planner": set(),
+}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_imports_point_one_way(package: str) -> None:
+    for path in (REPO / package).rglob("*.py"):
+        used = _imports(path)
+        forbidden = (used & set(PACKAGES)) - ALLOWED[package] - {package}
+        assert not forbidden, f"{path.relative_to(REPO)} imports {sorted(forbidden)}"
+        if package in ("planner", "estimation"):
+            sim = used & set(SIMULATOR)
+            assert not sim, f"{path.relative_to(REPO)} imports the simulator: {sorted(sim)}"
+
+
+def test_opencv_is_the_headless_build() -> None:
+    """robosuite pulls the GUI `opencv-python`, which shares `cv2`; the setup must leave headless."""
+    import cv2
+
+    gui = [line for line in cv2.getBuildInformation().splitlines() if line.strip().startswith("GUI:")]
+    assert gui, "no GUI line in cv2 build information"
+    assert gui[0].split(":", 1)[1].strip() == "NONE", gui[0]
