@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments import kinematics_dry_run
+from experiments import bench, kinematics_dry_run
 from experiments.config import apply_overrides, build, read_yaml
 from planner.errors import ConfigError, PlannerError
 
@@ -25,11 +25,19 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a config value (repeatable), e.g. --set trials=3")
     run.add_argument("--out", type=Path, default=None, help="output folder (default results/<config name>)")
     run.add_argument("--resume", action="store_true", help="keep finished trials in OUT and run the rest")
+    b = sub.add_parser("bench", help="time every hot path; write bench.json and print a table")
+    b.add_argument("--config", type=Path, default=Path(__file__).resolve().parent.parent / "configs" / "bench.yaml")
+    b.add_argument("--out", type=Path, default=Path("results") / "bench")
+    b.add_argument("--quick", action="store_true", help="few repeats: a smoke test of the schema, not a measurement")
+    b.add_argument("--update-readme", type=Path, default=None, metavar="README",
+                   help="rewrite the performance table between the bench markers of README")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "bench":
+        return _bench(args)
     try:
         doc = apply_overrides(read_yaml(args.config), args.overrides)
         job = doc.get("job")
@@ -55,3 +63,16 @@ def _format_summary(summary: dict[str, object], out: Path) -> str:
         else:
             lines.append(f"  {key:32s} {value}")
     return "\n".join(lines)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    try:
+        cfg = build(bench.BenchConfig, read_yaml(args.config))
+        report = bench.run(cfg, args.out, args.quick)
+        if args.update_readme is not None:
+            bench.update_readme(args.update_readme, report)
+    except PlannerError as exc:
+        print(f"needle-pickup: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"\nWrote {args.out / bench.BENCH_FILE}")
+    return 0

@@ -1,8 +1,9 @@
 """Typed, validated experiment configs: YAML plus ``--set key.path=value`` overrides, into dataclasses.
 
 A schema is a frozen dataclass. Field types may be bool, int, float, str, a `Literal`, a tuple of
-floats, or a nested schema; ``field(metadata={"range": (lo, hi)})`` bounds a number. Unknown keys, wrong
-types and out-of-range values raise `ConfigError` naming the key path, the value and what is allowed.
+floats, a nested schema, or a ``dict[str, schema]``; ``field(metadata={"range": (lo, hi)})`` bounds a
+number. Unknown keys, wrong types and out-of-range values raise `ConfigError` naming the key path, the
+value and what is allowed.
 """
 
 from __future__ import annotations
@@ -86,6 +87,11 @@ def _coerce(tp: Any, value: Any, key: str, meta: Mapping[str, Any]) -> Any:
         if value not in choices:
             raise ConfigError(key, value, f"one of {list(choices)}")
         return value
+    if origin is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(key, value, "a mapping")
+        _, value_type = get_args(tp)
+        return {str(k): _coerce(value_type, v, _join(key, str(k)), meta) for k, v in value.items()}
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ConfigError(key, value, "a list of numbers")

@@ -133,6 +133,12 @@ class TrajectoryPlanner:
         self._input.max_acceleration = limits.max_acceleration.tolist()
         self._input.max_jerk = limits.max_jerk.tolist()
         self._zero = np.zeros(n)
+        # Bounds of the stacked (q0, qd0, qdd0, q1, qd1) rows, for one comparison on the hot path.
+        v, a = limits.max_velocity, limits.max_acceleration
+        self._stack_lo = np.array((limits.lower, -v, -a, limits.lower, -v))
+        self._stack_hi = np.array((limits.upper, v, a, limits.upper, v))
+        self._lower_list: list[float] = limits.lower.tolist()
+        self._upper_list: list[float] = limits.upper.tolist()
 
     def _check_position(self, q: NDArray[np.float64], what: str) -> None:
         lim = self.limits
@@ -156,16 +162,24 @@ class TrajectoryPlanner:
         it starts or ends moving), `InvalidInput` for malformed or out-of-limit states.
         """
         n = self.limits.n_dof
-        q0 = as_vector(start.q, n, "start.q")
-        v0 = as_vector(start.qd, n, "start.qd")
-        a0 = as_vector(start.qdd, n, "start.qdd")
-        q1 = as_vector(target, n, "target")
-        v1 = self._zero if target_velocity is None else as_vector(target_velocity, n, "target_velocity")
-        self._check_position(q0, "trajectory start")
-        self._check_position(q1, "trajectory target")
-        self._check_derivative(v0, self.limits.max_velocity, "start.qd")
-        self._check_derivative(a0, self.limits.max_acceleration, "start.qdd")
-        self._check_derivative(v1, self.limits.max_velocity, "target_velocity")
+        v1_in = self._zero if target_velocity is None else target_velocity
+        try:  # one stacked check on the hot path; on failure, the per-argument checks name the culprit
+            X = np.array((start.q, start.qd, start.qdd, target, v1_in), dtype=np.float64)
+            ok = X.shape == (5, n) and bool(np.isfinite(X).all())
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            for value, name in ((start.q, "start.q"), (start.qd, "start.qd"), (start.qdd, "start.qdd"),
+                                (target, "target"), (v1_in, "target_velocity")):
+                as_vector(value, n, name)
+            raise InvalidInput("segment arguments are malformed")  # unreachable: as_vector raised
+        q0, v0, a0, q1, v1 = X
+        if not ((X >= self._stack_lo) & (X <= self._stack_hi)).all():
+            self._check_position(q0, "trajectory start")
+            self._check_position(q1, "trajectory target")
+            self._check_derivative(v0, self.limits.max_velocity, "start.qd")
+            self._check_derivative(a0, self.limits.max_acceleration, "start.qdd")
+            self._check_derivative(v1, self.limits.max_velocity, "target_velocity")
 
         inp = self._input
         inp.current_position = q0.tolist()
@@ -181,11 +195,11 @@ class TrajectoryPlanner:
             raise TrajectoryError(f"Ruckig rejected the segment: {exc}") from exc
         if result not in (Result.Working, Result.Finished):
             raise TrajectoryError(f"Ruckig returned {result.name} for the segment")
-        for i, ext in enumerate(traj.position_extrema):
-            lo, hi = self.limits.lower[i], self.limits.upper[i]
+        for i, (ext, lo, hi) in enumerate(zip(traj.position_extrema, self._lower_list, self._upper_list,
+                                              strict=True)):
             if ext.min < lo or ext.max > hi:
                 bad = ext.min if ext.min < lo else ext.max
-                raise JointLimitError(self.limits.names[i], bad, float(lo), float(hi), "overshoot inside segment")
+                raise JointLimitError(self.limits.names[i], bad, lo, hi, "overshoot inside segment")
         return traj
 
     def through_waypoints(self, waypoints: ArrayLike) -> JointTrajectory:

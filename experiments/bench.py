@@ -1,0 +1,238 @@
+"""``needle-pickup bench``: time every hot path in one process, write ``bench.json``, print a table.
+
+Each item is timed call by call (``perf_counter_ns``) after a warm-up, on inputs drawn from a seeded
+set so no call is a cache-friendly repeat. Where a machine-independent count exists (solver
+iterations) it is recorded beside the times. Nothing here asserts a timing: CI only checks the schema.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from experiments.results import write_json
+from planner.casadi_fk import fk_function
+from planner.ik import analytic_ik, dls_ik
+from planner.kinematics import PSM
+from planner.trajectory import JointState, MotionLimits, TrajectoryPlanner
+
+BENCH_FILE = "bench.json"
+README_START = "<!-- bench:start -->"
+README_END = "<!-- bench:end -->"
+VERSIONED = ("numpy", "casadi", "pin", "ruckig", "osqp", "opencv-python-headless", "filterpy", "mujoco",
+             "robosuite")
+
+
+@dataclass(frozen=True)
+class Target:
+    stat: Literal["median", "p99"]
+    max: float = field(metadata={"range": (0.0, 1e12)})
+    unit: Literal["us", "ms", "s"] = "us"
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    job: Literal["bench"]
+    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
+    repeats: int = field(default=3000, metadata={"range": (10, 10_000_000)})
+    quick_repeats: int = field(default=100, metadata={"range": (10, 10_000_000)})
+    warmup: int = field(default=200, metadata={"range": (0, 1_000_000)})
+    targets: dict[str, Target] = field(default_factory=dict)
+
+
+_UNIT_SCALE = {"us": 1e6, "ms": 1e3, "s": 1.0}
+
+
+@dataclass
+class Item:
+    """One benchmark: `call(i)` runs the i-th input; `count(i)`, if given, returns its iteration count."""
+
+    name: str
+    what: str
+    call: Callable[[int], Any]
+    unit: str = "us"
+    count_name: str | None = None
+    counts: list[int] = field(default_factory=list)
+
+
+def _time_item(item: Item, repeats: int, warmup: int) -> np.ndarray:
+    for i in range(warmup):
+        item.call(i)
+    out = np.empty(repeats)
+    clock = time.perf_counter_ns
+    for i in range(repeats):
+        t0 = clock()
+        item.call(i)
+        out[i] = clock() - t0
+    return out * 1e-9 * _UNIT_SCALE[item.unit]
+
+
+def planner_items(psm: PSM, n_inputs: int, seed: int) -> list[Item]:
+    import pinocchio as pin
+
+    rng = np.random.default_rng(seed)
+    lo = psm.cartesian_lower.copy()
+    lo[psm.insertion_index] = 0.05
+    Q = rng.uniform(lo, psm.upper, size=(n_inputs, psm.n_joints))
+    Ts = [psm.fk(q) for q in Q]
+    noise = rng.uniform(-0.2, 0.2, size=Q.shape)
+    noise[:, psm.insertion_index] *= 0.1
+    seeds = np.clip(Q + noise, psm.cartesian_lower, psm.upper)
+    model, data, fid = psm.pinocchio.model, psm.pinocchio.data, psm.pinocchio.tip_frame_id
+    fk_ca = fk_function(psm.params)
+    planner = TrajectoryPlanner(MotionLimits.for_psm(psm))
+    jaw = psm.params.jaw
+    W = np.column_stack([Q, rng.uniform(jaw.lower, jaw.upper, n_inputs)])
+    z7 = np.zeros(7)
+    starts = [JointState(w, z7, z7) for w in W]
+    n = n_inputs
+
+    def pin_fk(i: int) -> None:
+        pin.framesForwardKinematics(model, data, Q[i % n])
+
+    def pin_jac(i: int) -> None:
+        pin.computeFrameJacobian(model, data, Q[i % n], fid, pin.LOCAL_WORLD_ALIGNED)
+
+    dls_item = Item("dls_ik", "DLS IK (Pinocchio) to 1e-9 m / 1e-9 rad from a seed within 0.2 rad",
+                    lambda i: None, count_name="iterations")
+
+    def dls(i: int) -> None:
+        r = dls_ik(psm, Ts[i % n], seeds[i % n])
+        dls_item.counts.append(r.iterations if r.converged else -1)
+
+    dls_item.call = dls
+    return [
+        Item("fk_numpy", "numpy FK, T_rc_tip", lambda i: psm.fk(Q[i % n])),
+        Item("fk_casadi", "CasADi FK (compiled Function call)", lambda i: fk_ca(Q[i % n])),
+        Item("fk_pinocchio", "Pinocchio framesForwardKinematics", pin_fk),
+        Item("jacobian_numpy", "numpy geometric Jacobian", lambda i: psm.jacobian(Q[i % n])),
+        Item("jacobian_pinocchio", "Pinocchio computeFrameJacobian (LOCAL_WORLD_ALIGNED)", pin_jac),
+        Item("analytic_ik", "closed-form IK incl. input and limit checks", lambda i: analytic_ik(psm, Ts[i % n])),
+        dls_item,
+        Item("ruckig_7dof", "Ruckig rest-to-rest segment, 6 joints + jaw, incl. checks",
+             lambda i: planner.segment(starts[i % n], W[(i + 1) % n])),
+        Item("ruckig_path_3step", "home, pre-grasp, grasp, home: 3 chained 7-DoF segments",
+             lambda i: planner.through_waypoints([W[i % n], W[(i + 1) % n], W[(i + 2) % n], W[i % n]])),
+    ]
+
+
+def machine_info() -> dict[str, Any]:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+
+
+def versions() -> dict[str, str]:
+    out = {}
+    for name in VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def git_commit() -> str:
+    try:
+        res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                             cwd=Path(__file__).resolve().parent)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, check=True, cwd=Path(__file__).resolve().parent).stdout.strip()
+        return res.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
+    repeats = cfg.quick_repeats if quick else cfg.repeats
+    warmup = min(cfg.warmup, repeats) if quick else cfg.warmup
+    psm = PSM.default()
+    items = planner_items(psm, n_inputs=max(repeats, 16), seed=cfg.seed)
+    unknown = sorted(set(cfg.targets) - {it.name for it in items})
+    if unknown:
+        from planner.errors import ConfigError
+
+        raise ConfigError(f"targets.{unknown[0]}", unknown[0], f"one of {sorted(it.name for it in items)}")
+    results: dict[str, Any] = {}
+    for item in items:
+        item.counts.clear()
+        samples = _time_item(item, repeats, warmup)
+        entry: dict[str, Any] = {
+            "what": item.what,
+            "median": float(np.median(samples)),
+            "p99": float(np.percentile(samples, 99)),
+            "n": int(samples.size),
+            "unit": item.unit,
+            "target": None,
+            "pass": None,
+        }
+        target = cfg.targets.get(item.name)
+        if target is not None:
+            value = entry[target.stat] * _UNIT_SCALE[target.unit] / _UNIT_SCALE[item.unit]
+            entry["target"] = {"stat": target.stat, "max": target.max, "unit": target.unit, "source": target.source}
+            entry["pass"] = bool(value <= target.max)
+        if item.count_name:
+            c = np.array(item.counts[-repeats:])
+            entry["count"] = {"name": item.count_name, "median": float(np.median(c[c >= 0])) if (c >= 0).any()
+                              else None, "max": int(c.max()), "failures": int((c < 0).sum())}
+        results[item.name] = entry
+        print(_row(item.name, entry), flush=True)
+    report = {"items": results, "machine": machine_info(), "versions": versions(), "git_commit": git_commit(),
+              "quick": quick, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / BENCH_FILE, report)
+    return report
+
+
+def _row(name: str, e: dict[str, Any]) -> str:
+    t = e["target"]
+    verdict = "" if t is None else f"{t['stat']} <= {t['max']:g} {t['unit']}: {'pass' if e['pass'] else 'MISS'}"
+    count = f"  {e['count']['name']} median {e['count']['median']}" if "count" in e else ""
+    u = e["unit"]
+    return f"{name:20s} median {e['median']:9.2f} {u}  p99 {e['p99']:9.2f} {u}  n {e['n']}  {verdict}{count}"
+
+
+def markdown_table(report: dict[str, Any]) -> str:
+    m = report["machine"]
+    lines = [
+        f"Measured by `needle-pickup bench` on {m['cpu']} ({m['cores']} cores), commit "
+        f"`{report['git_commit'][:12]}`, {report['date'][:10]}. One process, after warm-up, per call.",
+        "",
+        "| item | what | median | p99 | target | |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, e in report["items"].items():
+        t = e["target"]
+        target = "" if t is None else f"{t['stat']} <= {t['max']:g} {t['unit']}"
+        verdict = "" if t is None else ("pass" if e["pass"] else "**miss**")
+        extra = f" ({e['count']['name']}: median {e['count']['median']:g})" if "count" in e else ""
+        lines.append(f"| `{name}` | {e['what']}{extra} | {e['median']:.2f} {e['unit']} | {e['p99']:.2f} {e['unit']} "
+                     f"| {target} | {verdict} |")
+    return "\n".join(lines)
+
+
+def update_readme(readme: Path, report: dict[str, Any]) -> None:
+    text = readme.read_text()
+    start, end = text.find(README_START), text.find(README_END)
+    if start < 0 or end < start:
+        from planner.errors import ConfigError
+
+        raise ConfigError(str(readme), None, f"a README with {README_START} ... {README_END} markers")
+    new = text[: start + len(README_START)] + "\n" + markdown_table(report) + "\n" + text[end:]
+    readme.write_text(new)
