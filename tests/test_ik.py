@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from conftest import random_configs
 
 from planner.errors import InvalidInput, JointLimitError, RCMLimitError, Unreachable
 from planner.frames import transform
 from planner.ik import DLSStatus, analytic_ik, dls_ik
 from planner.kinematics import PSM
 from planner.psm_params import CONFIG_DIR
+from tests.sampling import random_configs
 
 ROUND_TRIP_N = 10_000
 ROUND_TRIP_TOL = 1e-9  # [m] and [rad], issue 2

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import random_configs
 
 from planner.casadi_fk import fk_function, jacobian_function
 from planner.frames import pose_error
 from planner.kinematics import PSM
+from tests.sampling import random_configs
 
 N_CONFIGS = 1000
 AGREEMENT_TOL = 1e-9  # issue 2: models agree to 1e-9

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_configs
 
 from planner.errors import InvalidInput, JointLimitError
 from planner.kinematics import PSM
 from planner.trajectory import JointState, MotionLimits, TrajectoryPlanner
+from tests.sampling import random_configs
 
 RATE_HZ = 1000.0
 REL = 1e-9  # relative slack for floating point on velocity and acceleration bounds

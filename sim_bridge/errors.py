@@ -1,0 +1,60 @@
+"""Exceptions of `sim_bridge`: one root, and a subclass for each thing that can go wrong.
+
+Every error names what was wrong (the config key, joint, or resource), the offending value and what is
+allowed, so a caller can log it without re-deriving the context.
+"""
+
+from __future__ import annotations
+
+
+class SimBridgeError(Exception):
+    """Root of every error raised by `sim_bridge`."""
+
+
+class SimConfigError(SimBridgeError, ValueError):
+    """A simulation or scene config value is missing, unknown, of the wrong type or impossible.
+
+    Attributes:
+        key_path: dotted path of the offending key, e.g. ``needle.wire_diameter``.
+        value: the offending value (``None`` if missing).
+        allowed: what is allowed.
+    """
+
+    def __init__(self, key_path: str, value: object, allowed: str) -> None:
+        self.key_path = key_path
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"sim config key {key_path!r} = {value!r}: expected {allowed}")
+
+
+class CameraCannotSeeNeedle(SimConfigError):
+    """The configured stereo endoscope does not have the whole needle in view (checked at construction)."""
+
+
+class InvalidCommand(SimBridgeError, ValueError):
+    """A command has the wrong shape, is not numeric, or contains NaN/inf. Nothing was sent."""
+
+
+class JointLimitViolation(InvalidCommand):
+    """A commanded joint value lies outside that joint's range. Nothing was sent (never clamped).
+
+    Attributes:
+        joint: the joint's name, e.g. ``insertion``.
+        value: the commanded value [rad or m].
+        lower, upper: the allowed range [rad or m].
+    """
+
+    def __init__(self, joint: str, value: float, lower: float, upper: float) -> None:
+        self.joint = joint
+        self.value = value
+        self.lower = lower
+        self.upper = upper
+        super().__init__(f"command for joint {joint!r} = {value:.6g} is outside its limits [{lower:.6g}, {upper:.6g}]")
+
+
+class RenderError(SimBridgeError, RuntimeError):
+    """Offscreen rendering could not start (no usable OpenGL/EGL context) or the renderer is closed."""
+
+
+class SimStateError(SimBridgeError, RuntimeError):
+    """An operation is not allowed in the simulator's current state (e.g. releasing twice, world closed)."""

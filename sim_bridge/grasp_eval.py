@@ -1,0 +1,102 @@
+"""Scoring a PSM grasp of the needle from the ground truth (experiments only).
+
+Held: the assistant has released the needle and it stays in the jaws (contacts on both blades, the needle
+pose in the tip frame drifting less than `HOLD_DRIFT_TOLERANCE`) through a 10 mm lift held for 1 s.
+Where it landed: the arc fraction from the tip of the wire between the blades, and the angle between the
+jaws (tip z) and the needle plane (90 deg: jaws perpendicular to the plane, the needle-driver grasp).
+Classes (the paper, §IV): success = held at the desired place; miss = not held, the jaws ended within
+4 mm of the wire; fail = not held, more than 20 mm away. Not held in between: `NO_GRASP`; held but away
+from the desired place: `HELD_ELSEWHERE`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from sim_bridge.ground_truth import GroundTruth
+from sim_bridge.transforms import inverse, rotation_angle
+
+MISS_DISTANCE = 0.004  # [m] the paper: "the tip was within 4 mm of the needle"
+FAIL_DISTANCE = 0.020  # [m] the paper: "the tip ended more than 20 mm away"
+HOLD_DRIFT_TOLERANCE = 0.001  # [m] needle motion in the tip frame that still counts as held
+JAW_SAMPLES = 11  # points along the jaws for the jaw-to-wire distance
+
+
+class GraspOutcome(StrEnum):
+    SUCCESS = "success"
+    HELD_ELSEWHERE = "held_elsewhere"
+    MISS = "miss"
+    NO_GRASP = "no_grasp"
+    FAIL = "fail"
+
+
+@dataclass(frozen=True)
+class GraspPlacement:
+    arc_fraction_from_tip: float  # [-] of the wire point between the jaws (nearest to the jaw midpoint)
+    jaw_plane_angle_deg: float  # [deg] between the jaw axis (tip z) and the needle plane
+    depth_in_jaws: float  # [m] from the jaw pivot along the jaws to that wire point
+    jaws_to_wire: float  # [m] smallest distance from the jaw centre line to the wire's centre line
+
+
+def grasp_placement(gt: GroundTruth, jaw_length: float) -> GraspPlacement:
+    geo = gt.needle_geometry
+    T_needle_tip = inverse(gt.T_tip_needle())
+    zs = np.linspace(0.0, jaw_length, JAW_SAMPLES)
+    pts = (T_needle_tip[:3, :3] @ np.vstack([np.zeros_like(zs), np.zeros_like(zs), zs])).T + T_needle_tip[:3, 3]
+    dists = [geo.distance_to_wire(p) for p in pts]
+    k = int(np.argmin(dists))
+    f = geo.fraction_of(pts[k])
+    z_jaw_in_needle = T_needle_tip[:3, 2]
+    angle = math.degrees(math.asin(min(1.0, abs(float(z_jaw_in_needle[2])))))
+    return GraspPlacement(f, angle, float(zs[k]), float(dists[k]))
+
+
+@dataclass(frozen=True)
+class HoldResult:
+    held: bool
+    drift_max: float  # [m] of the needle origin in the tip frame
+    rotation_drift_max: float  # [rad]
+    contacts_a: int
+    contacts_b: int
+
+
+class HoldMonitor:
+    """Call `start` after the assistant released, `update` every tick of the lift and hold, then `result`."""
+
+    def __init__(self, gt: GroundTruth, tolerance: float = HOLD_DRIFT_TOLERANCE) -> None:
+        self._gt = gt
+        self._tol = tolerance
+        self._T0: np.ndarray | None = None
+        self._drift = 0.0
+        self._rot = 0.0
+
+    def start(self) -> None:
+        self._T0 = self._gt.T_tip_needle()
+        self._drift = self._rot = 0.0
+
+    def update(self) -> None:
+        assert self._T0 is not None, "call start() first"
+        T = self._gt.T_tip_needle()
+        self._drift = max(self._drift, float(np.linalg.norm(T[:3, 3] - self._T0[:3, 3])))
+        self._rot = max(self._rot, rotation_angle(self._T0[:3, :3].T @ T[:3, :3]))
+
+    def result(self) -> HoldResult:
+        a, b = self._gt.jaw_needle_contacts()
+        held = (not self._gt.assistant_holding()) and a > 0 and b > 0 and self._drift < self._tol
+        return HoldResult(held, self._drift, self._rot, a, b)
+
+
+def classify(held: bool, placement: GraspPlacement, desired_fraction: float, fraction_tolerance: float) -> GraspOutcome:
+    """The paper's classes for one trial."""
+    if held:
+        ok = abs(placement.arc_fraction_from_tip - desired_fraction) <= fraction_tolerance
+        return GraspOutcome.SUCCESS if ok else GraspOutcome.HELD_ELSEWHERE
+    if placement.jaws_to_wire <= MISS_DISTANCE:
+        return GraspOutcome.MISS
+    if placement.jaws_to_wire > FAIL_DISTANCE:
+        return GraspOutcome.FAIL
+    return GraspOutcome.NO_GRASP
