@@ -2,17 +2,20 @@
 # Targets are per call on one core of the project's 2-core machines; sources in `source`.
 job: bench
 seed: 0
-repeats: 3000        # timed calls per item (each on a different random input)
+repeats: 3000        # timed calls per item (each on a different random input or control tick)
 quick_repeats: 100   # --quick: a schema smoke test for CI, not a measurement
 warmup: 200
 targets:
   analytic_ik:
-    stat: median
-    max: 20.0
     unit: us
+    median_max: 20.0
     source: "issue 2 / issue 8: analytic IK <= 20 us"
   ruckig_7dof:
-    stat: p99
-    max: 50.0
     unit: us
+    p99_max: 50.0
     source: "issue 2 / issue 8: Ruckig 7-DoF trajectory <= 50 us p99"
+  mpc_step_n10:
+    unit: ms
+    median_max: 0.5
+    p99_max: 2.0
+    source: "issue 5 / issue 8: MPC N=10 median <= 0.5 ms, p99 <= 2 ms, so the servo runs at 1 kHz"

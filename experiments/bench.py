@@ -7,6 +7,7 @@ iterations) it is recorded beside the times. Nothing here asserts a timing: CI o
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import subprocess
@@ -34,10 +35,22 @@ VERSIONED = ("numpy", "casadi", "pin", "ruckig", "osqp", "opencv-python-headless
 
 @dataclass(frozen=True)
 class Target:
-    stat: Literal["median", "p99"]
-    max: float = field(metadata={"range": (0.0, 1e12)})
+    """Upper bounds on an item's median and/or p99, in `unit`; an omitted bound is not checked."""
+
     unit: Literal["us", "ms", "s"] = "us"
+    median_max: float = field(default=math.inf, metadata={"range": (0.0, 1e12)})
+    p99_max: float = field(default=math.inf, metadata={"range": (0.0, 1e12)})
     source: str = ""
+
+    def as_json(self) -> dict[str, Any]:
+        return {"unit": self.unit, "source": self.source,
+                "median_max": None if math.isinf(self.median_max) else self.median_max,
+                "p99_max": None if math.isinf(self.p99_max) else self.p99_max}
+
+    def text(self) -> str:
+        parts = [f"median <= {self.median_max:g}"] if math.isfinite(self.median_max) else []
+        parts += [f"p99 <= {self.p99_max:g}"] if math.isfinite(self.p99_max) else []
+        return " and ".join(parts) + f" {self.unit}"
 
 
 @dataclass(frozen=True)
@@ -126,6 +139,39 @@ def planner_items(psm: PSM, n_inputs: int, seed: int) -> list[Item]:
     ]
 
 
+def servo_items(psm: PSM, n_inputs: int, seed: int) -> list[Item]:
+    """Controller steps inside closed-loop runs toward random reachable targets (warm starts as in use).
+
+    Every 500 steps the target jumps to a new random point, so transients (many active constraints)
+    and steady tracking both appear in the sample. Counts: OSQP iterations; -1 marks a DLS fallback.
+    """
+    from servo import make_controller
+    from servo.config import MPCConfig, ServoConfig
+    from servo.types import ServoTarget
+
+    rng = np.random.default_rng(seed)
+    lo = psm.cartesian_lower.copy()
+    lo[psm.insertion_index] = 0.08
+    goals = [ServoTarget.position(psm.fk(q)[:3, 3]) for q in rng.uniform(lo * 0.5, psm.upper * 0.5, (64, 6))]
+
+    def make(kind: str, horizon: int) -> Item:
+        ctrl = make_controller(kind, ServoConfig(mpc=MPCConfig(horizon=horizon)), psm)  # type: ignore[arg-type]
+        ctrl.reset(psm.q_home)
+        item = Item(f"{kind}_step" + (f"_n{horizon}" if kind == "mpc" else ""),
+                    f"{kind.upper()} control step incl. safety filter" + (f", N={horizon}" if kind == "mpc" else ""),
+                    lambda i: None, count_name="osqp_iterations" if kind == "mpc" else None)
+
+        def call(i: int) -> None:
+            cmd = ctrl.step(goals[(i // 500) % len(goals)])
+            if kind == "mpc":
+                item.counts.append(cmd.iterations if cmd.source.value == "mpc" else -1)
+
+        item.call = call
+        return item
+
+    return [make("mpc", 10), make("mpc", 20), make("dls", 10)]
+
+
 def machine_info() -> dict[str, Any]:
     cpu = platform.processor() or "unknown"
     try:
@@ -163,7 +209,7 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
     repeats = cfg.quick_repeats if quick else cfg.repeats
     warmup = min(cfg.warmup, repeats) if quick else cfg.warmup
     psm = PSM.default()
-    items = planner_items(psm, n_inputs=max(repeats, 16), seed=cfg.seed)
+    items = planner_items(psm, n_inputs=max(repeats, 16), seed=cfg.seed) + servo_items(psm, repeats, cfg.seed)
     unknown = sorted(set(cfg.targets) - {it.name for it in items})
     if unknown:
         from planner.errors import ConfigError
@@ -184,13 +230,16 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
         }
         target = cfg.targets.get(item.name)
         if target is not None:
-            value = entry[target.stat] * _UNIT_SCALE[target.unit] / _UNIT_SCALE[item.unit]
-            entry["target"] = {"stat": target.stat, "max": target.max, "unit": target.unit, "source": target.source}
-            entry["pass"] = bool(value <= target.max)
+            to_target = _UNIT_SCALE[target.unit] / _UNIT_SCALE[item.unit]
+            entry["target"] = target.as_json()
+            entry["pass"] = bool(entry["median"] * to_target <= target.median_max
+                                 and entry["p99"] * to_target <= target.p99_max)
         if item.count_name:
             c = np.array(item.counts[-repeats:])
-            entry["count"] = {"name": item.count_name, "median": float(np.median(c[c >= 0])) if (c >= 0).any()
-                              else None, "max": int(c.max()), "failures": int((c < 0).sum())}
+            ok = c[c >= 0]
+            entry["count"] = {"name": item.count_name, "median": float(np.median(ok)) if ok.size else None,
+                              "p99": float(np.percentile(ok, 99)) if ok.size else None,
+                              "max": int(c.max()), "failures": int((c < 0).sum())}
         results[item.name] = entry
         print(_row(item.name, entry), flush=True)
     report = {"items": results, "machine": machine_info(), "versions": versions(), "git_commit": git_commit(),
@@ -202,10 +251,16 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
 
 def _row(name: str, e: dict[str, Any]) -> str:
     t = e["target"]
-    verdict = "" if t is None else f"{t['stat']} <= {t['max']:g} {t['unit']}: {'pass' if e['pass'] else 'MISS'}"
+    verdict = "" if t is None else f"{_target_text(t)}: {'pass' if e['pass'] else 'MISS'}"
     count = f"  {e['count']['name']} median {e['count']['median']}" if "count" in e else ""
     u = e["unit"]
     return f"{name:20s} median {e['median']:9.2f} {u}  p99 {e['p99']:9.2f} {u}  n {e['n']}  {verdict}{count}"
+
+
+def _target_text(t: dict[str, Any]) -> str:
+    parts = [f"median <= {t['median_max']:g}"] if t["median_max"] is not None else []
+    parts += [f"p99 <= {t['p99_max']:g}"] if t["p99_max"] is not None else []
+    return " and ".join(parts) + f" {t['unit']}"
 
 
 def markdown_table(report: dict[str, Any]) -> str:
@@ -219,7 +274,7 @@ def markdown_table(report: dict[str, Any]) -> str:
     ]
     for name, e in report["items"].items():
         t = e["target"]
-        target = "" if t is None else f"{t['stat']} <= {t['max']:g} {t['unit']}"
+        target = "" if t is None else _target_text(t)
         verdict = "" if t is None else ("pass" if e["pass"] else "**miss**")
         extra = f" ({e['count']['name']}: median {e['count']['median']:g})" if "count" in e else ""
         lines.append(f"| `{name}` | {e['what']}{extra} | {e['median']:.2f} {e['unit']} | {e['p99']:.2f} {e['unit']} "

@@ -13,7 +13,8 @@ from experiments.config import build, read_yaml
 from planner.errors import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent
-REQUIRED_ITEMS = {"fk_numpy", "fk_pinocchio", "jacobian_numpy", "analytic_ik", "dls_ik", "ruckig_7dof"}
+REQUIRED_ITEMS = {"fk_numpy", "fk_pinocchio", "jacobian_numpy", "analytic_ik", "dls_ik", "ruckig_7dof",
+                  "mpc_step_n10", "mpc_step_n20", "dls_step"}
 
 
 def test_quick_bench_schema(tmp_path: Path) -> None:
@@ -25,7 +26,8 @@ def test_quick_bench_schema(tmp_path: Path) -> None:
         assert 0.0 < item["median"] <= item["p99"], name
         assert item["n"] >= 10
         assert (item["target"] is None) == (item["pass"] is None), name
-    assert report["items"]["analytic_ik"]["target"]["max"] == 20.0
+    assert report["items"]["analytic_ik"]["target"]["median_max"] == 20.0
+    assert report["items"]["mpc_step_n10"]["target"]["p99_max"] == 2.0
     # The machine-independent count: DLS converges from every benchmark seed.
     assert report["items"]["dls_ik"]["count"]["failures"] == 0
     assert {"cpu", "cores"} <= set(report["machine"])
@@ -35,7 +37,7 @@ def test_quick_bench_schema(tmp_path: Path) -> None:
 
 def test_unknown_target_is_a_config_error(tmp_path: Path) -> None:
     doc = read_yaml(REPO / "configs" / "bench.yaml")
-    doc["targets"]["warp_drive"] = {"stat": "median", "max": 1.0}
+    doc["targets"]["warp_drive"] = {"unit": "us", "median_max": 1.0}
     with pytest.raises(ConfigError) as info:
         run(build(BenchConfig, doc), tmp_path, quick=True)
     assert info.value.key_path == "targets.warp_drive"
