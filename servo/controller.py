@@ -80,6 +80,17 @@ class Controller(ABC):
                             solver_status=proposal.solver_status, iterations=proposal.iterations,
                             solve_time_s=solve_time, events=out.events)
 
+    def brake(self) -> ServoCommand:
+        """Decelerate to rest at the acceleration limits, then stay: the hold when there is no valid target.
+
+        Nothing is extrapolated: the proposal is zero velocity, so the filter only brakes.
+        """
+        if self._q is None:
+            raise ControllerNotReset(f"{self.name} controller: call reset(q_measured) first")
+        out = self.safety.apply(self._q, self._qd, np.zeros_like(self._qd))
+        self._q, self._qd = out.q, out.qd
+        return ServoCommand(q=out.q.copy(), qd=out.qd.copy(), source=CommandSource.HOLD, events=out.events)
+
     @abstractmethod
     def _propose(self, q: NDArray[np.float64], qd: NDArray[np.float64], target: ServoTarget) -> Proposal:
         """The law's joint velocity [rad/s, m/s] from setpoint (q, qd) toward `target`."""

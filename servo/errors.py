@@ -23,3 +23,7 @@ class StateOutsideLimits(ServoError):
 
 class ControllerNotReset(ServoError):
     """`step` was called before `reset` gave the controller its starting setpoint."""
+
+
+class TaskInvariantError(ServoError):
+    """The task state machine reached a state without the data it needs: a bug, reported loudly."""

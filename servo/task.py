@@ -1,0 +1,304 @@
+"""The pick-up task as an explicit state machine: the paper's protocol (Sec. III-D, IV-A; design.md).
+
+HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE, or FAILED.
+
+- FOLLOW: the controller (MPC or DLS) keeps the tip `follow_offset_ws` above the needle target along ws z
+  (the paper: 2.5 cm). When the estimate's still flag has held for `still_hold_s`, go to PLAN.
+- PLAN: the grasp planner picks q_pregrasp and q_grasp; `Unreachable` returns to FOLLOW (the assistant
+  must move the needle) and is logged with its reason.
+- PREGRASP, GRASP, RETURN: Ruckig trajectories (from `planner`), streamed one sample per tick.
+- CLOSE: the jaw closes to `jaw_closed_rad` and settles.
+- VERIFY: the tip lifts `lift_m` along ws z and holds `lift_hold_s`; the grasp is verified by vision when
+  the needle's estimated centre rose with the tool (within `verify_tolerance_m`).
+- A LOST estimate, or one older than `max_estimate_age_s`, makes the arm brake to rest at the
+  acceleration limits and wait there; nothing is ever extrapolated from an old estimate.
+Every state has a timeout; every transition is logged with its time and reason.
+
+The task sees the world only as numbers: the measured joints it is given and the estimates. The caller
+streams `TaskOutput.q` with ``servo_jp`` and `TaskOutput.jaw` with ``jaw/servo_jp``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Protocol, TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from estimation.state import NeedleEstimate, TrackStatus
+from planner.checks import as_transform, as_vector
+from planner.errors import ConfigError, PlannerError, Unreachable
+from planner.frames import inverse, transform
+from planner.ik import analytic_ik
+from planner.kinematics import PSM
+from planner.trajectory import JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
+from servo.config import _check_ranges
+from servo.controller import Controller
+from servo.errors import TaskInvariantError
+from servo.pbvs import FOLLOW_OFFSET_WS, pbvs_error
+from servo.types import ServoTarget
+
+_T = TypeVar("_T")
+
+
+def _require(value: _T | None, what: str) -> _T:
+    """`value`, or a `TaskInvariantError` (a bug, not bad input) if the state machine lost it."""
+    if value is None:
+        raise TaskInvariantError(f"internal: the task expected {what} here")
+    return value
+
+
+class TaskState(StrEnum):
+    HOME = "home"
+    FOLLOW = "follow"
+    PLAN = "plan"
+    PREGRASP = "pregrasp"
+    GRASP = "grasp"
+    CLOSE = "close"
+    VERIFY = "verify"
+    RETURN = "return"
+    DONE = "done"
+    FAILED = "failed"
+
+
+TERMINAL = (TaskState.DONE, TaskState.FAILED)
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    follow_offset_ws: tuple[float, ...] = FOLLOW_OFFSET_WS  # [m] the paper's 2.5 cm along ws z
+    follow_point_needle: tuple[float, ...] = (0.0, 0.0, 0.0)  # [m] point followed, in the needle frame
+    still_hold_s: float = field(default=0.5, metadata={"range": (0.0, 60.0)})  # still flag must hold
+    # An estimate older than this is stale: 3 frames at the paper's 25 Hz stream.
+    max_estimate_age_s: float = field(default=0.12, metadata={"range": (0.0, 10.0)})
+    jaw_open_rad: float = field(default=1.047, metadata={"range": (-0.698, 1.396)})  # 60 deg
+    jaw_closed_rad: float = field(default=-0.349, metadata={"range": (-0.698, 1.396)})  # dVRK grips at -20 deg
+    jaw_settle_s: float = field(default=0.3, metadata={"range": (0.0, 10.0)})
+    lift_m: float = field(default=0.010, metadata={"range": (0.0, 0.05)})  # the paper's 10 mm check lift
+    lift_hold_s: float = field(default=1.0, metadata={"range": (0.0, 60.0)})
+    # The needle must rise with the tool within this [m]: ~3x the estimator's depth noise at 125 mm.
+    verify_tolerance_m: float = field(default=0.003, metadata={"range": (1e-4, 0.05)})
+    replan_wait_s: float = field(default=0.5, metadata={"range": (0.0, 60.0)})  # after an unreachable plan
+    follow_timeout_s: float = field(default=120.0, metadata={"range": (0.1, 3600.0)})
+    motion_timeout_s: float = field(default=20.0, metadata={"range": (0.1, 3600.0)})  # each trajectory state
+
+    def __post_init__(self) -> None:
+        _check_ranges(self, "task.")
+        for name in ("follow_offset_ws", "follow_point_needle"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"task.{name}", getattr(self, name), "3 numbers [m]")
+
+
+class GraspPlanLike(Protocol):
+    q: NDArray[np.float64]  # joint vector at the grasp [rad, m]
+    q_pregrasp: NDArray[np.float64]  # joint vector at the pre-grasp
+
+
+class GraspPlannerLike(Protocol):
+    def plan(self, T_rc_needle: NDArray[np.float64], q_current: NDArray[np.float64]) -> GraspPlanLike:
+        """A grasp for the needle at ``T_rc_needle``; raises `planner.errors.Unreachable` if none."""
+        ...
+
+
+@dataclass(frozen=True)
+class Transition:
+    t: float
+    source: TaskState
+    target: TaskState
+    reason: str
+
+
+@dataclass(frozen=True)
+class TaskOutput:
+    """What to stream this tick: joint setpoint `q` (6,) [rad, m] and jaw angle [rad]."""
+
+    t: float
+    state: TaskState
+    q: NDArray[np.float64]
+    jaw: float
+    mode: str  # 'servo' (controller), 'trajectory' (Ruckig), 'hold' (braking/holding), 'idle'
+
+
+class PickupTask:
+    def __init__(self, psm: PSM, controller: Controller, grasp_planner: GraspPlannerLike,
+                 T_rc_ws: ArrayLike, T_ws_ee: ArrayLike, config: TaskConfig | None = None) -> None:
+        self.psm = psm
+        self.controller = controller
+        self.grasp_planner = grasp_planner
+        self.T_rc_ws = as_transform(T_rc_ws, "T_rc_ws")
+        self.T_ws_ee = as_transform(T_ws_ee, "T_ws_ee")
+        self.T_rc_ee = self.T_rc_ws @ self.T_ws_ee
+        self.cfg = config or TaskConfig()
+        self.dt = controller.dt
+        self.trajectories = TrajectoryPlanner(MotionLimits.for_psm(psm))
+        self.transitions: list[Transition] = []
+        self.state = TaskState.HOME
+        self._t_state = 0.0
+        self._jaw = 0.0
+        self._q = psm.q_home.copy()
+        self._qd = np.zeros(psm.n_joints)
+        self._traj: JointTrajectory | None = None
+        self._traj_t0 = 0.0
+        self._still_since: float | None = None
+        self._replan_after = -math.inf
+        self._plan: GraspPlanLike | None = None
+        self._lift_centre_before: NDArray[np.float64] | None = None
+        self._q_lift: NDArray[np.float64] | None = None
+
+    # ---------------------------------------------------------------------------------------- helpers
+
+    def _go(self, t: float, target: TaskState, reason: str) -> None:
+        self.transitions.append(Transition(t, self.state, target, reason))
+        self.state = target
+        self._t_state = t
+
+    def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float) -> None:
+        start = JointState(np.append(self._q, self._jaw), np.append(self._qd, 0.0), np.zeros(7))
+        self._traj = JointTrajectory([self.trajectories.segment(start, np.append(q_goal, jaw_goal))],
+                                     self.trajectories.limits)
+        self._traj_t0 = t
+
+    def _elapsed_beyond(self, t: float, extra_s: float) -> bool:
+        return t - self._traj_t0 >= _require(self._traj, "a trajectory").duration + extra_s
+
+    def _play(self, t: float) -> bool:
+        """Advance the running trajectory to time t; True when it has finished."""
+        traj = _require(self._traj, "a running trajectory")
+        local = min(t - self._traj_t0, traj.duration)
+        s = traj.at_time(max(local, 0.0))
+        self._q, self._qd, self._jaw = s.q[:6].copy(), s.qd[:6].copy(), float(s.q[6])
+        return local >= traj.duration
+
+    def _valid(self, t: float, est: NeedleEstimate | None) -> bool:
+        return (est is not None and est.status is not TrackStatus.LOST and est.T_ee_needle is not None
+                and t - est.timestamp <= self.cfg.max_estimate_age_s)
+
+    def _T_rc_needle(self, est: NeedleEstimate) -> NDArray[np.float64]:
+        if est.T_rc_needle is not None:
+            return est.T_rc_needle
+        return self.T_rc_ee @ est.T_ee_needle  # type: ignore[operator]
+
+    def _servo(self, target_rc: NDArray[np.float64]) -> None:
+        cmd = self.controller.step(ServoTarget.position(target_rc))
+        self._q, self._qd = cmd.q, cmd.qd
+
+    def _hold(self) -> None:
+        """Brake to rest at the acceleration limits and stay there (no target is extrapolated)."""
+        cmd = self.controller.brake()
+        self._q, self._qd = cmd.q, cmd.qd
+
+    # ------------------------------------------------------------------------------------------- API
+
+    def start(self, t: float, q_measured: ArrayLike, jaw_measured: float = 0.0) -> None:
+        """Begin at HOME from the measured state (the arm at rest)."""
+        self._q = as_vector(q_measured, self.psm.n_joints, "q_measured").copy()
+        self._qd = np.zeros(self.psm.n_joints)
+        self._jaw = float(jaw_measured)
+        self.controller.reset(self._q)
+        self.transitions.clear()
+        self.state = TaskState.HOME
+        self._t_state = t
+        self._go(t, TaskState.FOLLOW, "started")
+
+    def step(self, t: float, estimate: NeedleEstimate | None) -> TaskOutput:
+        """One control tick at time t [s] with the newest estimate (or None)."""
+        valid = self._valid(t, estimate)
+        s = self.state
+        mode = "idle"
+        timeout = self.cfg.follow_timeout_s if s is TaskState.FOLLOW else self.cfg.motion_timeout_s
+        if s not in TERMINAL and t - self._t_state > timeout:
+            self._go(t, TaskState.FAILED, f"timeout in {s.value} after {timeout:g} s")
+            s = self.state
+
+        if s is TaskState.FOLLOW:
+            if not valid:
+                mode = "hold"
+                self._hold()
+                self._still_since = None
+            else:
+                T_ee_needle = _require(_require(estimate, "an estimate").T_ee_needle, "a needle pose")
+                p_ee = T_ee_needle[:3, :3] @ np.array(self.cfg.follow_point_needle) + T_ee_needle[:3, 3]
+                err = pbvs_error(p_ee, self.T_ws_ee, self.T_rc_ws, self.psm.fk(self._q), self.cfg.follow_offset_ws)
+                self._servo(err.target_rc)
+                mode = "servo"
+                if estimate is not None and estimate.still and estimate.status is TrackStatus.TRACKING:
+                    self._still_since = t if self._still_since is None else self._still_since
+                else:
+                    self._still_since = None
+                if (self._still_since is not None and t - self._still_since >= self.cfg.still_hold_s
+                        and t >= self._replan_after):
+                    self._go(t, TaskState.PLAN, f"needle still for {t - self._still_since:.2f} s")
+        elif s is TaskState.PLAN:
+            mode = "hold"
+            self._hold()
+            if not valid:
+                self._go(t, TaskState.FOLLOW, "estimate lost or stale while planning")
+            else:
+                try:
+                    self._plan = self.grasp_planner.plan(self._T_rc_needle(_require(estimate, "an estimate")), self._q)
+                    self._start_trajectory(t, np.asarray(self._plan.q_pregrasp), self.cfg.jaw_open_rad)
+                    self._go(t, TaskState.PREGRASP, "grasp planned")
+                except Unreachable as exc:
+                    self._replan_after = t + self.cfg.replan_wait_s
+                    self._still_since = None
+                    self._go(t, TaskState.FOLLOW, f"unreachable: {exc}")
+                except PlannerError as exc:
+                    self._go(t, TaskState.FAILED, f"planning error: {exc}")
+        elif s in (TaskState.PREGRASP, TaskState.GRASP, TaskState.RETURN):
+            mode = "trajectory"
+            if self._play(t):
+                if s is TaskState.PREGRASP:
+                    plan = _require(self._plan, "a grasp plan")
+                    self._start_trajectory(t, np.asarray(plan.q), self.cfg.jaw_open_rad)
+                    self._go(t, TaskState.GRASP, "at pre-grasp")
+                elif s is TaskState.GRASP:
+                    self._start_trajectory(t, self._q, self.cfg.jaw_closed_rad)
+                    self._go(t, TaskState.CLOSE, "at grasp pose")
+                else:
+                    self._go(t, TaskState.DONE, "home with a verified grasp")
+        elif s is TaskState.CLOSE:
+            mode = "trajectory"
+            if self._play(t) and self._elapsed_beyond(t, self.cfg.jaw_settle_s):
+                self._begin_lift(t, estimate if valid else None)
+        elif s is TaskState.VERIFY:
+            mode = "trajectory"
+            if self._play(t) and self._elapsed_beyond(t, self.cfg.lift_hold_s):
+                self._finish_verify(t, estimate if valid else None)
+        else:
+            mode = "idle"
+        return TaskOutput(t=t, state=self.state, q=self._q.copy(), jaw=self._jaw, mode=mode)
+
+    def _begin_lift(self, t: float, est: NeedleEstimate | None) -> None:
+        if est is None:
+            self._go(t, TaskState.FAILED, "no valid estimate to verify the grasp against")
+            return
+        self._lift_centre_before = (self.T_rc_ee @ np.append(est.T_ee_needle[:3, 3], 1.0))[:3]  # type: ignore[index]
+        T_tip = self.psm.fk(self._q)
+        up_rc = self.T_rc_ws[:3, :3] @ np.array([0.0, 0.0, self.cfg.lift_m])
+        try:
+            self._q_lift = analytic_ik(self.psm, transform(T_tip[:3, :3], T_tip[:3, 3] + up_rc), q_ref=self._q)
+        except Unreachable as exc:
+            self._go(t, TaskState.FAILED, f"lift unreachable: {exc}")
+            return
+        self._start_trajectory(t, self._q_lift, self.cfg.jaw_closed_rad)
+        self._go(t, TaskState.VERIFY, "jaw closed; lifting")
+
+    def _finish_verify(self, t: float, est: NeedleEstimate | None) -> None:
+        if est is None or self._lift_centre_before is None:
+            self._go(t, TaskState.FAILED, "no valid estimate after the lift")
+            return
+        after = (self.T_rc_ee @ np.append(est.T_ee_needle[:3, 3], 1.0))[:3]  # type: ignore[index]
+        rise = self.T_rc_ws[:3, :3].T @ (after - self._lift_centre_before)  # in ws
+        miss = float(np.linalg.norm(rise - np.array([0.0, 0.0, self.cfg.lift_m])))
+        if miss > self.cfg.verify_tolerance_m:
+            self._go(t, TaskState.FAILED, f"needle did not follow the lift: off by {miss * 1e3:.1f} mm")
+            return
+        self._start_trajectory(t, self.psm.q_home, self.cfg.jaw_closed_rad)
+        self._go(t, TaskState.RETURN, f"grasp verified (needle followed the lift to {miss * 1e3:.1f} mm)")
+
+    @property
+    def T_ee_rc(self) -> NDArray[np.float64]:
+        return inverse(self.T_rc_ee)

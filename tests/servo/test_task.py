@@ -1,0 +1,179 @@
+"""The pick-up state machine on scripted estimate sequences: every transition, LOST and stale holds."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from estimation.state import NeedleEstimate, TrackerCounters, TrackStatus
+from planner.errors import JointLimitError
+from planner.frames import transform
+from planner.ik import analytic_ik
+from planner.kinematics import PSM
+from servo import make_controller
+from servo.config import ServoConfig
+from servo.task import PickupTask, TaskConfig, TaskState
+
+DT = 0.001
+CENTRE_RC = np.array([-0.01, 0.005, -0.14])  # needle centre in /rc [m]
+EYE = np.eye(4)  # T_rc_ws = T_ws_ee = I: /ee, /ws and /rc coincide, so the script is easy to read
+
+
+def estimate(t: float, centre: np.ndarray, status: TrackStatus = TrackStatus.TRACKING, still: bool = True,
+             stamp: float | None = None) -> NeedleEstimate:
+    T = None if status is TrackStatus.LOST else transform(np.eye(3), centre)
+    return NeedleEstimate(timestamp=t if stamp is None else stamp, status=status, still=still, T_ee_needle=T,
+                          T_rc_needle=None, covariance=None, velocity=None, angular_velocity=None,
+                          observations=(), update=None, still_frames=0, counters=TrackerCounters())
+
+
+@dataclass
+class Plan:
+    q: np.ndarray
+    q_pregrasp: np.ndarray
+
+
+class FakePlanner:
+    """Grasps the needle centre with the home orientation; optionally unreachable the first n times."""
+
+    def __init__(self, psm: PSM, unreachable_times: int = 0) -> None:
+        self.psm = psm
+        self.calls = 0
+        self.unreachable_times = unreachable_times
+
+    def plan(self, T_rc_needle: np.ndarray, q_current: np.ndarray) -> Plan:
+        self.calls += 1
+        if self.calls <= self.unreachable_times:
+            raise JointLimitError("wrist_pitch", 1.6, -1.396, 1.396, "scripted")
+        R = self.psm.fk(self.psm.q_home)[:3, :3]
+        p = T_rc_needle[:3, 3]
+        q = analytic_ik(self.psm, transform(R, p))
+        q_pre = analytic_ik(self.psm, transform(R, p + np.array([0.0, 0.0, 0.01])))
+        return Plan(q, q_pre)
+
+
+def run(task: PickupTask, psm: PSM, script, t_end: float):
+    """Tick the task; `script(t, task)` returns the estimate. The arm tracks its setpoint exactly."""
+    task.start(0.0, psm.q_home)
+    outs = []
+    t = 0.0
+    while t < t_end and task.state not in (TaskState.DONE, TaskState.FAILED):
+        t += DT
+        outs.append(task.step(t, script(t, task)))
+    return outs
+
+
+@pytest.fixture(scope="module")
+def psm() -> PSM:
+    return PSM.default()
+
+
+def make_task(psm: PSM, planner: FakePlanner | None = None, **cfg: float) -> PickupTask:
+    return PickupTask(psm, make_controller("dls", ServoConfig(), psm), planner or FakePlanner(psm), EYE, EYE,
+                      TaskConfig(**cfg))
+
+
+def grasped_script(psm: PSM):
+    """The needle is still; once the jaw has closed it moves with the tip (it was grasped)."""
+    offset = {}
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        if task.state in (TaskState.VERIFY, TaskState.RETURN):
+            tip = psm.fk(task._q)[:3, 3]
+            offset.setdefault("d", CENTRE_RC - tip)
+            return estimate(t, tip + offset["d"])
+        return estimate(t, CENTRE_RC)
+
+    return script
+
+
+def states(task: PickupTask) -> list[str]:
+    return [tr.target.value for tr in task.transitions]
+
+
+def test_full_pickup_sequence(psm: PSM) -> None:
+    task = make_task(psm)
+    outs = run(task, psm, grasped_script(psm), 30.0)
+    assert states(task) == ["follow", "plan", "pregrasp", "grasp", "close", "verify", "return", "done"]
+    times = [tr.t for tr in task.transitions]
+    assert times == sorted(times)
+    # FOLLOW drove the tip toward the point 25 mm above the needle along ws z (from 27 mm away at home);
+    # PLAN starts once the needle has been still for 0.5 s, not when the tip has converged (the paper).
+    t_plan = task.transitions[1].t
+    q_plan = next(o.q for o in outs if o.t >= t_plan)
+    follow_target = CENTRE_RC + np.array([0.0, 0.0, 0.025])
+    assert np.linalg.norm(psm.fk(q_plan)[:3, 3] - follow_target) < 0.003
+    # The grasp pose was reached with the jaw open, then closed, and the arm ended at home.
+    grasp_out = [o for o in outs if o.state is TaskState.CLOSE]
+    np.testing.assert_allclose(psm.fk(grasp_out[0].q)[:3, 3], CENTRE_RC, atol=1e-9)
+    assert grasp_out[-1].jaw == pytest.approx(-0.349)
+    np.testing.assert_allclose(outs[-1].q, psm.q_home, atol=1e-12)
+    assert "verified" in task.transitions[-2].reason
+    # Every streamed setpoint is within the joint limits and the velocity limits (servo or Ruckig).
+    Q = np.array([o.q for o in outs])
+    assert np.all(Q >= psm.lower - 1e-12)
+    assert np.all(Q <= psm.upper + 1e-12)
+    assert np.all(np.abs(np.diff(Q, axis=0)) / DT <= psm.max_velocity * (1 + 1e-9))
+
+
+def test_verify_fails_when_the_needle_does_not_follow(psm: PSM) -> None:
+    task = make_task(psm)
+    run(task, psm, lambda t, task: estimate(t, CENTRE_RC), 30.0)
+    assert task.state is TaskState.FAILED
+    assert task.transitions[-1].source is TaskState.VERIFY
+    assert "did not follow" in task.transitions[-1].reason
+
+
+def test_lost_estimate_holds_without_extrapolating(psm: PSM) -> None:
+    """While following a moving needle the track is LOST for 1 s: the tip brakes and stays put."""
+    task = make_task(psm, follow_timeout_s=5.0)
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        centre = CENTRE_RC + np.array([0.02 * t, 0.0, 0.0])  # moving at 20 mm/s
+        if 1.0 <= t < 2.0:
+            return estimate(t, centre, status=TrackStatus.LOST)
+        return estimate(t, centre, still=False)
+
+    outs = run(task, psm, script, 3.0)
+    hold = [o for o in outs if 1.0 <= o.t < 2.0]
+    assert all(o.mode == "hold" for o in hold)
+    assert all(o.state is TaskState.FOLLOW for o in hold)
+    tips = np.array([psm.fk(o.q)[:3, 3] for o in hold])
+    # Braking from ~20 mm/s takes a few mm at most; after that the tip does not move at all.
+    assert np.linalg.norm(tips[-1] - tips[0]) < 0.005
+    np.testing.assert_array_equal(tips[-1], tips[-800])
+    assert outs[-1].mode == "servo"  # tracking resumes with valid estimates
+
+
+def test_stale_estimate_holds(psm: PSM) -> None:
+    task = make_task(psm, max_estimate_age_s=0.1, follow_timeout_s=3.0)
+    outs = run(task, psm, lambda t, task: estimate(t, CENTRE_RC, still=False, stamp=min(t, 0.5)), 1.5)
+    assert all(o.mode == "servo" for o in outs if o.t <= 0.6)
+    assert all(o.mode == "hold" for o in outs if o.t > 0.61)
+
+
+def test_unreachable_plan_returns_to_follow_and_retries(psm: PSM) -> None:
+    planner = FakePlanner(psm, unreachable_times=1)
+    task = make_task(psm, planner=planner)
+    run(task, psm, grasped_script(psm), 30.0)
+    s = states(task)
+    assert s[:4] == ["follow", "plan", "follow", "plan"]
+    assert "wrist_pitch" in task.transitions[2].reason
+    assert task.transitions[3].t - task.transitions[2].t >= 0.5  # replan_wait_s + still_hold_s
+    assert s[-1] == "done"
+    assert planner.calls == 2
+
+
+def test_follow_timeout(psm: PSM) -> None:
+    task = make_task(psm, follow_timeout_s=0.5)
+    run(task, psm, lambda t, task: estimate(t, CENTRE_RC, still=False), 2.0)
+    assert task.state is TaskState.FAILED
+    assert "timeout in follow" in task.transitions[-1].reason
+
+
+def test_mpc_runs_the_same_sequence(psm: PSM) -> None:
+    task = PickupTask(psm, make_controller("mpc", ServoConfig(), psm), FakePlanner(psm), EYE, EYE)
+    run(task, psm, grasped_script(psm), 30.0)
+    assert states(task)[-1] == "done"
