@@ -19,3 +19,7 @@ targets:
     median_max: 0.5
     p99_max: 2.0
     source: "issue 5 / issue 8: MPC N=10 median <= 0.5 ms, p99 <= 2 ms, so the servo runs at 1 kHz"
+  grasp_plan:
+    unit: ms
+    median_max: 20.0
+    source: "issue 6 / issue 8: grasp optimisation <= 20 ms per plan, warm-started, median"

@@ -76,9 +76,12 @@ class Item:
     unit: str = "us"
     count_name: str | None = None
     counts: list[int] = field(default_factory=list)
+    max_n: int | None = None  # cap on timed calls for slow items (each call is a full solve)
 
 
 def _time_item(item: Item, repeats: int, warmup: int) -> np.ndarray:
+    if item.max_n is not None:
+        repeats, warmup = min(repeats, item.max_n), min(warmup, max(item.max_n // 10, 1))
     for i in range(warmup):
         item.call(i)
     out = np.empty(repeats)
@@ -172,6 +175,28 @@ def servo_items(psm: PSM, n_inputs: int, seed: int) -> list[Item]:
     return [make("mpc", 10), make("mpc", 20), make("dls", 10)]
 
 
+def grasp_items(seed: int) -> list[Item]:
+    """One grasp plan per call, each on a new random needle with a reachable grasp, from home.
+
+    Count: NLP iterations; -1 marks a plan that came from the grid fallback.
+    """
+    from planner.grasp_bench import scenarios
+    from planner.grasp_plan import GraspPlanner, PlanSolver
+
+    planner = GraspPlanner()
+    cases = scenarios(planner, 400, seed)
+    item = Item("grasp_plan", "grasp optimisation (NLP, warm-started), random reachable needle",
+                lambda i: None, unit="ms", count_name="nlp_iterations", max_n=200)
+
+    def call(i: int) -> None:
+        c = cases[i % len(cases)]
+        plan = planner.plan(c.T_rc_needle, c.needle)
+        item.counts.append(plan.iterations if plan.solver is PlanSolver.NLP else -1)
+
+    item.call = call
+    return [item]
+
+
 def machine_info() -> dict[str, Any]:
     cpu = platform.processor() or "unknown"
     try:
@@ -209,7 +234,8 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
     repeats = cfg.quick_repeats if quick else cfg.repeats
     warmup = min(cfg.warmup, repeats) if quick else cfg.warmup
     psm = PSM.default()
-    items = planner_items(psm, n_inputs=max(repeats, 16), seed=cfg.seed) + servo_items(psm, repeats, cfg.seed)
+    items = (planner_items(psm, n_inputs=max(repeats, 16), seed=cfg.seed) + servo_items(psm, repeats, cfg.seed)
+             + grasp_items(cfg.seed))
     unknown = sorted(set(cfg.targets) - {it.name for it in items})
     if unknown:
         from planner.errors import ConfigError
@@ -235,7 +261,7 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
             entry["pass"] = bool(entry["median"] * to_target <= target.median_max
                                  and entry["p99"] * to_target <= target.p99_max)
         if item.count_name:
-            c = np.array(item.counts[-repeats:])
+            c = np.array(item.counts[-samples.size:])
             ok = c[c >= 0]
             entry["count"] = {"name": item.count_name, "median": float(np.median(ok)) if ok.size else None,
                               "p99": float(np.percentile(ok, 99)) if ok.size else None,
