@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 
@@ -44,22 +45,12 @@ def rot_z(angle: float) -> NDArray[np.float64]:
 
 
 def so3_log(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation vector (axis * angle [rad]) of the rotation `R`, accurate near 0 and near pi."""
-    cos_angle = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
-    angle = math.acos(cos_angle)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-6:
-        # First order: R ~ I + [w]x, with the second-order term folded in.
-        return 0.5 * w * (1.0 + angle * angle / 6.0)
-    if angle > math.pi - 1e-6:
-        # Near pi the skew part vanishes: take the axis from the symmetric part's largest column.
-        B = 0.5 * (R + np.eye(3))
-        k = int(np.argmax(np.diag(B)))
-        axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
-        if w @ axis < 0.0:
-            axis = -axis
-        return axis * angle
-    return w * (angle / (2.0 * math.sin(angle)))
+    """Rotation vector (axis * angle [rad]) of the rotation `R`, accurate near 0 and near pi.
+
+    Pinocchio's `log3` (C++): one well-kept implementation, shared with the other packages that need it,
+    instead of a hand-written copy in each.
+    """
+    return pin.log3(np.ascontiguousarray(R, dtype=np.float64))
 
 
 def pose_error(T_target: NDArray[np.float64], T_current: NDArray[np.float64]) -> NDArray[np.float64]:

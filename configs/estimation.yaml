@@ -1,0 +1,102 @@
+# Estimation pipeline settings (estimation.config.EstimationConfig). SI units: m, s, rad; pixels [px].
+# Every number says where it comes from. The needle geometry is in needle.yaml, the cameras in camera_*.yaml.
+estimation:
+  detector:
+    # Images as OpenCV captures them (the sim adapter may hand RGB: then set rgb).
+    colour_order: bgr
+    # Green in OpenCV's 8-bit HSV (hue = degrees / 2): pure green is 60; 35-85 (70-170 deg) keeps
+    # yellow-green to cyan-green under a warm or cool light, and excludes tissue reds (0-15, 165-179).
+    hue_min: 35
+    hue_max: 85
+    # Saturation >= 90/255: the painted band is ~200; specular highlights, the steel wire and grey tools
+    # are < 40; anti-aliased band edges half-covering the pixel sit near 100 (kept, weighted less).
+    saturation_min: 90
+    # Value >= 40/255: rejects dark noise where hue is meaningless (the paper's light intensity was 30 %).
+    value_min: 40
+    # Blobs under 6 px are noise: a whole band at the far end of the range (250 mm) still covers
+    # ~ (800 * 3 / 250) x (800 * 0.8 / 250) ~ 25 px.
+    min_area_px: 6
+    # At initialisation keep the 12 largest green blobs per image: the 3 markers plus up to 9 distractors.
+    max_candidates: 12
+  tracker:
+    # Centroid noise per coordinate: the issue's 0.3 px; the synthetic renderer's bands measure 0.1-0.15 px
+    # RMS, so 0.3 px also covers the shape bias of a band seen obliquely.
+    pixel_sigma: 0.3
+    # Association gate: 4 sigma of the predicted centroid innovation (2-D: P(miss) = exp(-8) = 3e-4).
+    gate_sigma: 4.0
+    # ... but never narrower than 8 px (an unmodelled 1 m/s^2 acceleration of a hand-held needle moves it
+    # 0.5 a dt^2 = 0.8 mm ~ 5 px off the constant-velocity prediction in 40 ms at 125 mm) ...
+    gate_min_px: 8.0
+    # ... nor wider than 80 px (~12 mm at 120 mm): beyond that, re-initialise instead of searching.
+    gate_max_px: 80.0
+    # Extra border of each search window beyond gate + half the band's length [px].
+    roi_margin_px: 4
+    # Epipolar tolerance: the symmetric epipolar distance of two 0.3 px centroids has sigma ~0.3 px; 2 px
+    # is ~5 sigma plus ~0.5 px for a real rig's calibration error (typical RMS of stereo calibrations).
+    epipolar_max_px: 2.0
+    # Working range of the endoscope for initialisation: the paper's 100-150 mm, with margin both ways.
+    depth_min: 0.04
+    depth_max: 0.30
+    # Model error allowed on each chord at initialisation, on top of the triangulation covariance:
+    # 0.5 mm (needle manufacturing tolerance and band placement).
+    chord_tolerance: 0.0005
+    # A second triple or identity order whose chord chi-square is within 3x the best's (floored at 1) is
+    # a competitor at initialisation: two needle-like candidates must not be guessed.
+    ambiguity_ratio: 3.0
+    # Candidates the chords cannot separate are fitted by reprojection; the best must beat the next by
+    # 9 in chi-square (a likelihood ratio of e^4.5 ~ 90), or the initialisation waits (init_ambiguous).
+    ambiguity_chi2_margin: 9.0
+    # A blob below 50 % of the marker's predicted area is partly hidden (its centroid would be off by up
+    # to a quarter of the band, ~5 px): not used. Above 250 %, it merged with something green.
+    partial_area_ratio: 0.5
+    merged_area_ratio: 2.5
+    # Triangulate-then-fit consistency at initialisation (needle.FIT_RMS_THRESHOLD): ~4 sigma of the
+    # 3-point fit residual at 120 mm.
+    fit_rms_threshold: 0.003
+    # Reprojection chi-square test of each measurement and of the initial chord test: a 0.1 % false alarm.
+    consistency_probability: 0.999
+    # Leave-one-out may drop one view (of up to 6) to recover a consistent measurement.
+    max_consistency_drops: 1
+    # Levenberg-Marquardt steps of the refinement (it converges in 2-4 from the prediction).
+    max_iterations: 10
+    # Fits that must find the best optimum of a needle facing the camera (initialisation, and the first
+    # still-pose batch fit) also start from the mirror pose and from the pose tilted by +/- 0.45 rad
+    # (26 deg) about the needle's in-plane axes: the second optimum of a face-on needle's reprojection
+    # error lies 10-40 deg away in tilt at 100-150 mm (synthetic sequences).
+    alternative_tilt: 0.45
+  filter:
+    # White-noise acceleration spectral densities. 1e-3 m^2/s^3: a per-frame (40 ms) velocity change of
+    # sqrt(q dt) = 6 mm/s, enough for an assistant moving the needle at 10-50 mm/s and stopping it within
+    # ~0.3 s; 1.0 rad^2/s^3 ~ 0.2 rad/s per frame for wrist rotations of ~1 rad/s. Checked on synthetic
+    # sequences (estimation.benchmark --accuracy, tests/estimation/test_est_pipeline.py): no gated frame
+    # on a needle moving 10 mm / 0.5 rad sinusoidally at 0.3-0.5 Hz; 10x smaller values lost it there.
+    accel_psd: 1.0e-3
+    angular_accel_psd: 1.0
+    # Mahalanobis gate on the innovation: chi-square at 99.99 % (27.9 for a 6-D pose; 37.3 for the 12
+    # coordinates of three markers in stereo). A good frame is rejected once in 10^4.
+    gate_probability: 0.9999
+    # LOST after 0.5 s (12 frames at 25 Hz) without an accepted measurement: the constant-velocity
+    # prediction's 1-sigma position spread is then sqrt(q t^3 / 3) ~ 6.5 mm (~40 px at 125 mm): the
+    # gates approach their 80 px cap and a full-image search is the better way back.
+    lost_timeout: 0.5
+    # Velocity prior at initialisation: 50 mm/s and 1 rad/s (1 sigma) cover a hand-held needle.
+    initial_velocity_std: 0.05
+    initial_angular_velocity_std: 1.0
+  stillness:
+    # Decided on the markers' image motion (estimation/stillness.py): over a 0.4 s window (10 frames at
+    # 25 Hz) each marker view's track is fitted by a line; its largest slope times depth / focal length
+    # is the apparent speed. With 0.3 px centroids the slope's noise is 0.3 px / sqrt(sum (t - mean t)^2)
+    # = 0.8 px/s per coordinate, ~0.13 mm/s at 125 mm; the largest of 12 is ~0.35 mm/s. Still below
+    # 1 mm/s (3x that noise; a needle drifting at 1 mm/s moves the grasp point 0.4 mm per window),
+    # moving again above 2 mm/s.
+    speed_enter: 0.001
+    speed_exit: 0.002
+    # Depth motion hardly moves the markers in the image; the filter's centre speed (its depth part has
+    # a still-needle noise of ~8 mm/s at the 95th percentile, ~11 mm/s at the 99th, synthetic sequences)
+    # catches fast depth motion: still only below 20 mm/s, moving again above 40 mm/s.
+    filter_speed_enter: 0.02
+    filter_speed_exit: 0.04
+    dwell: 0.4
+    # The still pose is one fit to the image points of up to the last 50 resting frames (2 s at 25 Hz):
+    # 300 points, ~1 ms per fit; older frames add little (the error is then dominated by calibration).
+    batch_frames: 50

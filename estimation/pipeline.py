@@ -1,0 +1,264 @@
+"""Stereo pair + timestamp in, filtered needle estimate out: step 2 of design.md's data flow.
+
+Per frame:
+
+1. Predict the constant-velocity filter (`kalman.NeedleKalmanFilter`) to the frame's time. A filter
+   whose last accepted update is older than the lost timeout is LOST: the pipeline forgets it and
+   re-initialises by itself.
+2. Tracking: project the predicted markers with their covariance, detect green blobs only in windows
+   around them and associate (`tracking.MarkerTracker.track`). Initialisation: search the full images for
+   a needle-shaped marker triple (`tracking.MarkerTracker.initialise`), measure its pose by reprojection
+   refinement from the triangulate-then-fit pose and from its mirror, keep the consistent better one
+   (`measurement.PoseMeasurer`) and start the filter there.
+3. Check the frame's points for consistency (a reprojection fit of the frame alone, chi-square test,
+   leave-one-out; `measurement.PoseMeasurer`), then fuse them into the filter by an iterated EKF update
+   behind a Mahalanobis gate (any >= 2 image points: a marker seen in one camera only still counts).
+4. Decide stillness with hysteresis (`stillness.StillnessDetector`). While still, the pose is the batch
+   fit of all image points since the needle came to rest (`stillness.StillPoseBatch`); if that fit
+   settles on the mirrored tilt, the filter is re-seeded there (``mirror_flips``).
+5. Return a `state.NeedleEstimate`: pose in ``ee`` (and in ``rc`` if ``T_rc_ee`` is known), covariance,
+   velocities, status, still flag, per-marker observations and running counters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from estimation.camera import StereoRig
+from estimation.camera_io import load_stereo_opencv
+from estimation.checks import as_transform
+from estimation.config import DEFAULT_ESTIMATION_CONFIG, EstimationConfig
+from estimation.errors import TimestampError
+from estimation.kalman import NeedleKalmanFilter
+from estimation.measurement import MeasureResult, PoseMeasurer, alternative_starts
+from estimation.needle import DEFAULT_NEEDLE_CONFIG, NeedleModel
+from estimation.reprojection import PoseObservations
+from estimation.state import (
+    MarkerDetection,
+    NeedleEstimate,
+    StereoPoints,
+    TrackerCounters,
+    TrackStatus,
+    UpdateInfo,
+    ViewStatus,
+)
+from estimation.stillness import StillnessDetector, StillPoseBatch
+from estimation.tracking import CameraPrediction, FrameObservations, MarkerTracker, predict_markers
+
+# A tracking update needs >= 2 image points (4 constraints): one marker in stereo, or markers in two views.
+# A single point would still be a valid EKF update, but would let the unobserved directions drift while
+# the status claims TRACKING.
+MIN_UPDATE_POINTS = 2
+
+_COUNTER_NAMES = frozenset(f.name for f in dataclasses.fields(TrackerCounters))
+
+
+class NeedlePipeline:
+    """The estimation pipeline for one stereo endoscope and one needle."""
+
+    def __init__(self, rig: StereoRig, model: NeedleModel, config: EstimationConfig,
+                 T_rc_ee: NDArray[np.float64] | None = None) -> None:
+        """
+        Args:
+            rig: the calibrated stereo rig (frames ``ee`` = left camera, ``er`` = right camera).
+            model: the needle model.
+            config: the estimation configuration (`EstimationConfig.from_yaml`).
+            T_rc_ee: the left camera's pose in the PSM base frame (``T_rc_ws @ T_ws_ee`` from the
+                registration and the extrinsic calibration), or None to report poses in ``ee`` only.
+        """
+        self.rig = rig
+        self.model = model
+        self.config = config
+        self.T_rc_ee = None if T_rc_ee is None else as_transform(T_rc_ee, "T_rc_ee")
+        self.tracker = MarkerTracker(rig, model, config.detector, config.tracker)
+        self.measurer = PoseMeasurer(rig, model, config.tracker)
+        self.filter = NeedleKalmanFilter(config.filter)
+        self.stillness = StillnessDetector(config.stillness)
+        self.batch = StillPoseBatch(rig, model, config.tracker.pixel_sigma, config.stillness.batch_frames,
+                                    config.tracker.max_iterations, config.tracker.alternative_tilt)
+        self._counts: Counter[str] = Counter()
+        self._t: float | None = None
+
+    @classmethod
+    def from_files(cls, rig_path: str | Path, needle_path: str | Path = DEFAULT_NEEDLE_CONFIG,
+                   config_path: str | Path = DEFAULT_ESTIMATION_CONFIG,
+                   T_rc_ee: NDArray[np.float64] | None = None) -> NeedlePipeline:
+        """Build from an OpenCV stereo YAML (`camera_io.save_stereo_opencv`), needle.yaml, estimation.yaml."""
+        return cls(load_stereo_opencv(rig_path), NeedleModel.from_yaml(needle_path),
+                   EstimationConfig.from_yaml(config_path), T_rc_ee)
+
+    @property
+    def counters(self) -> TrackerCounters:
+        return TrackerCounters(**{k: v for k, v in self._counts.items() if k in _COUNTER_NAMES})
+
+    def reset(self) -> None:
+        """Forget the needle (the next frame re-initialises); counters are kept."""
+        self.filter.reset()
+        self.stillness.reset()
+        self.batch.reset()
+
+    def process(self, left: NDArray[np.uint8], right: NDArray[np.uint8], timestamp: float) -> NeedleEstimate:
+        """Process one stereo pair captured at `timestamp` [s] (non-decreasing from frame to frame).
+
+        While tracking, only windows around the predicted markers are searched; at start-up and after
+        LOST, the full images are.
+        """
+        return self._step(timestamp, lambda pred: self.tracker.track(left, right, pred),
+                          lambda: self.tracker.initialise(left, right))
+
+    def process_detections(self, left: list[MarkerDetection], right: list[MarkerDetection],
+                           timestamp: float) -> NeedleEstimate:
+        """Like `process`, from green-blob detections of the whole images (e.g. another detector's)."""
+        return self._step(timestamp, lambda pred: self.tracker.associate(left, right, pred),
+                          lambda: self.tracker.initialise_from(left, right))
+
+    # ------------------------------------------------------------------------------------------ steps
+
+    def _step(self, timestamp: float, observe: Callable[[tuple[CameraPrediction, CameraPrediction]], FrameObservations],
+              initialise: Callable[[], FrameObservations]) -> NeedleEstimate:
+        t = _check_timestamp(timestamp, self._t)
+        self._t = t
+        c = self._counts
+        c["frames"] += 1
+        kf = self.filter
+        if kf.initialised:
+            kf.predict(t)
+            if kf.status() is TrackStatus.LOST:
+                c["lost_events"] += 1
+                self.reset()
+        if kf.initialised:
+            frame = observe(predict_markers(self.rig, self.model, kf.pose, kf.pose_covariance, self.config.tracker))
+            c.update(frame.events)
+            frame, update = self._track_update(frame)
+        else:
+            frame = initialise()
+            c.update(frame.events)
+            update = self._initialise(t, frame)
+        status = kf.status()
+        if status is TrackStatus.COASTING:
+            c["coasting_frames"] += 1
+        return self._estimate(t, status, frame, update)
+
+    def _track_update(self, frame: FrameObservations) -> tuple[FrameObservations, UpdateInfo | None]:
+        c = self._counts
+        kf = self.filter
+        if frame.points.n_points < MIN_UPDATE_POINTS:
+            c["no_measurement"] += 1
+            return frame, None
+        snap = kf.snapshot()
+        accepted, d2, chi2_post = self._fuse(frame.points)
+        n = frame.points.n_points
+        # Consistency check: a gated frame, or one whose points do not fit the updated pose (reprojection
+        # chi-square above its limit), may hold one wrong blob that passed the gate. Undo, fit the frame's
+        # points alone (chi-square test, leave-one-out; `measurement.PoseMeasurer`), drop the failing view
+        # (marked REJECTED) and fuse the rest; a frame that cannot be made consistent is not fused.
+        # Frames of <= 3 points have no testable fit: the filter's prior completes them unchecked.
+        suspect = not accepted or chi2_post > self.measurer.chi2_limit(2 * n - 6)
+        if suspect and n >= 4:
+            kf.restore(snap)
+            res = self.measurer.measure(frame.points, kf.pose)
+            if res.failed_consistency:
+                c["inconsistent_fits"] += 1
+            if res.reason == "inconsistent":
+                c["no_measurement"] += 1
+                return frame, None
+            if res.dropped:
+                frame = self._reject(frame, res.points, res.dropped)
+            accepted, d2, chi2_post = self._fuse(frame.points)
+            n = frame.points.n_points
+        c["measurements_accepted" if accepted else "measurements_gated"] += 1
+        return frame, UpdateInfo("tracking", n, accepted, d2, 2 * n, chi2_post)
+
+    def _fuse(self, points: StereoPoints) -> tuple[bool, float, float]:
+        obs = PoseObservations.from_points(self.rig, self.model, points)
+        return self.filter.update_pixels(obs, self.config.tracker.pixel_sigma)
+
+    def _reject(self, frame: FrameObservations, points: StereoPoints,
+                dropped: tuple[tuple[int, int], ...]) -> FrameObservations:
+        """The frame with the views that the consistency test dropped marked REJECTED and not used."""
+        obs = list(frame.observations)
+        for cam, m in dropped:
+            field = "left_status" if cam == 0 else "right_status"
+            obs[m] = dataclasses.replace(obs[m], **{field: ViewStatus.REJECTED})
+            self._counts["views_dropped_by_consistency"] += 1
+            self._counts["views_seen"] -= 1
+        return dataclasses.replace(frame, observations=(obs[0], obs[1], obs[2]), points=points)
+
+    def _initialise(self, t: float, frame: FrameObservations) -> UpdateInfo | None:
+        c = self._counts
+        fit = frame.init_fit
+        if fit is None:
+            return None
+        # Compare the fit and its alternatives on the same points (no leave-one-out: dropping the view that
+        # contradicts a wrong optimum would make it look consistent), then repair the best if needed.
+        best: MeasureResult | None = None
+        for T0 in alternative_starts(fit.T_ee_needle, self.config.tracker.alternative_tilt):
+            r = self.measurer.measure(frame.points, T0, fit_rms=fit.rms, leave_one_out=False)
+            if r.refined is not None and r.refined.well_determined and (
+                    best is None or best.refined is None or r.refined.chi2 < best.refined.chi2):
+                best = r
+        if best is not None and best.measurement is None and best.refined is not None:
+            c["inconsistent_fits"] += 1
+            best = self.measurer.measure(frame.points, best.refined.T_ee_needle, fit_rms=fit.rms)
+        if best is None or best.measurement is None:
+            c["init_failures"] += 1
+            return None
+        m = best.measurement
+        c["views_dropped_by_consistency"] += len(best.dropped)
+        self.filter.initialise(t, m.T_ee_needle, m.covariance)
+        self.stillness.reset()
+        self.batch.reset()
+        c["initialisations"] += 1
+        c["measurements_accepted"] += 1
+        return UpdateInfo("init", m.n_points, True, 0.0, 2 * m.n_points, m.chi2)
+
+    def _estimate(self, t: float, status: TrackStatus, frame: FrameObservations,
+                  update: UpdateInfo | None) -> NeedleEstimate:
+        kf = self.filter
+        obs = frame.observations
+        if status is TrackStatus.LOST:
+            self.stillness.reset()
+            self.batch.reset()
+            return NeedleEstimate(t, TrackStatus.LOST, False, None, None, None, None, None, obs, update, 0,
+                                  self.counters)
+        v, w = kf.velocity, kf.angular_velocity
+        T, P = kf.pose, kf.pose_covariance
+        still = False
+        still_frames = 0
+        if status is TrackStatus.TRACKING:
+            was_still = self.stillness.still
+            self.batch.add(t, frame.points)
+            still = self.stillness.update(t, frame.points, float(T[2, 3]) / self.rig.left.fx, float(np.linalg.norm(v)))
+            if still and not was_still:
+                start = self.stillness.window_start
+                self.batch.keep_since(t if start is None else start)
+            if still:
+                fit = self.batch.estimate(T)
+                if fit is not None and fit.covariance is not None:
+                    _, _, d2 = kf.innovation(fit.T_ee_needle, fit.covariance)
+                    if d2 > kf.gate_threshold:
+                        # The batch settled on another optimum (the tilt) than the filter, which its
+                        # covariance does not cover: continue tracking from the batch's.
+                        self._counts["mirror_flips"] += 1
+                        kf.initialise(t, fit.T_ee_needle, fit.covariance)
+                        v, w = kf.velocity, kf.angular_velocity
+                    T, P = fit.T_ee_needle, fit.covariance
+                    still_frames = self.batch.count
+        T_rc = None if self.T_rc_ee is None else self.T_rc_ee @ T
+        return NeedleEstimate(t, status, still, T, T_rc, P, v, w, obs, update, still_frames, self.counters)
+
+
+def _check_timestamp(t: float, last: float | None) -> float:
+    if isinstance(t, bool) or not isinstance(t, int | float | np.floating | np.integer) or not math.isfinite(t):
+        raise TimestampError(f"timestamp must be a finite number of seconds, got {t!r}")
+    t = float(t)
+    if last is not None and t < last:
+        raise TimestampError(f"timestamp {t!r} s is before the previous frame's {last!r} s")
+    return t
