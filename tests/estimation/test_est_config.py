@@ -65,10 +65,9 @@ def test_unreadable_file(tmp_path) -> None:
         EstimationConfig.from_yaml(tmp_path / "bad.yaml")
 
 
-# The developer guide's import rule: estimation depends on numpy, cv2, filterpy, scipy, yaml and the
-# standard library only; never on the project's other packages or on the simulator.
-FORBIDDEN = {"planner", "servo", "sim_bridge", "experiments", "mujoco", "robosuite", "mink", "pinocchio"}
-# pinocchio: its log3/exp3 serve estimation and planner alike (no hand-written SO(3) copy per package).
+# The developer guide's import rule: estimation never imports the project's other packages or the simulator;
+# its third-party imports are the ones below (pinocchio for SO(3) log/exp, shared with planner).
+FORBIDDEN = {"planner", "servo", "sim_bridge", "experiments", "mujoco", "robosuite", "mink"}
 ALLOWED_THIRD_PARTY = {"numpy", "cv2", "filterpy", "scipy", "yaml", "pinocchio"}
 
 
