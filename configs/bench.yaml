@@ -23,3 +23,11 @@ targets:
     unit: ms
     median_max: 20.0
     source: "issue 6 / issue 8: grasp optimisation <= 20 ms per plan, warm-started, median"
+  perception_640x480:
+    unit: ms
+    median_max: 5.0
+    source: "issue 8: >= 200 Hz at 640x480 (the paper tracked at 8 fps)"
+  perception_1280x1024:
+    unit: ms
+    median_max: 16.7
+    source: "issue 8: >= 60 Hz at 1280x1024"

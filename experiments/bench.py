@@ -77,11 +77,14 @@ class Item:
     count_name: str | None = None
     counts: list[int] = field(default_factory=list)
     max_n: int | None = None  # cap on timed calls for slow items (each call is a full solve)
+    warmup_n: int | None = None  # override of the warm-up count (0 for stateful sequences)
 
 
 def _time_item(item: Item, repeats: int, warmup: int) -> np.ndarray:
     if item.max_n is not None:
         repeats, warmup = min(repeats, item.max_n), min(warmup, max(item.max_n // 10, 1))
+    if item.warmup_n is not None:
+        warmup = item.warmup_n
     for i in range(warmup):
         item.call(i)
     out = np.empty(repeats)
@@ -175,7 +178,50 @@ def servo_items(psm: PSM, n_inputs: int, seed: int) -> list[Item]:
     return [make("mpc", 10), make("mpc", 20), make("dls", 10)]
 
 
-def grasp_items(seed: int) -> list[Item]:
+def perception_items(seed: int, n_frames: int = 100) -> list[Item]:
+    """Stereo pair -> filtered needle estimate, frame by frame over a rendered 25 Hz sequence.
+
+    The sequence (synthetic renderer of `estimation.synthetic`, tissue background, 125 mm away): the
+    needle moves for 2 s, then rests for 2 s. Timed per frame from the first (full-image initialisation)
+    frame on, so the p99 includes initialisation and the still-pose batch fit; no warm-up.
+    """
+    import math
+
+    from estimation import frames
+    from estimation.camera import StereoRig
+    from estimation.config import EstimationConfig
+    from estimation.needle import NeedleModel
+    from estimation.pipeline import NeedlePipeline
+    from estimation.synthetic import render_stereo, tissue_background
+
+    rate_hz = 25.0  # the paper's stream; 100 frames = 4 s
+
+    def pose(t: float) -> np.ndarray:
+        s = min(t, 2.0)
+        c = np.array([0.006 * math.sin(math.pi * s), 0.004 * math.sin(2 * math.pi * s / 3.0), 0.125])
+        w = np.array([math.pi + 0.3 * math.sin(math.pi * s), 0.25 * math.sin(2 * math.pi * s / 3.0), 0.4 * s])
+        return frames.transform(frames.so3_exp(w), c)
+
+    items = []
+    for width, height in ((640, 480), (1280, 1024)):
+        rig = StereoRig.parallel(width, height, 800.0 * width / 640.0, 0.005)
+        model = NeedleModel.from_yaml()
+        config = EstimationConfig.from_yaml()
+        rng = np.random.default_rng(seed)
+        bg = (tissue_background(width, height, rng), tissue_background(width, height, rng))
+        seq = [render_stereo(rig, model, pose(k / rate_hz), bg, rng=rng) for k in range(n_frames)]
+        pipe = NeedlePipeline(rig, model, config)
+
+        def call(i: int, seq=seq, pipe=pipe) -> None:  # noqa: ANN001 - bound per resolution
+            left, right = seq[i % len(seq)]
+            pipe.process(left, right, i / rate_hz)
+
+        items.append(Item(f"perception_{width}x{height}", f"stereo pair -> filtered needle estimate, {width}x{height}",
+                          call, unit="ms", max_n=n_frames, warmup_n=0))
+    return items
+
+
+def grasp_items(seed: int, n_cases: int = 400) -> list[Item]:
     """One grasp plan per call, each on a new random needle with a reachable grasp, from home.
 
     Count: NLP iterations; -1 marks a plan that came from the grid fallback.
@@ -184,7 +230,7 @@ def grasp_items(seed: int) -> list[Item]:
     from planner.grasp_plan import GraspPlanner, PlanSolver
 
     planner = GraspPlanner()
-    cases = scenarios(planner, 400, seed)
+    cases = scenarios(planner, n_cases, seed)
     item = Item("grasp_plan", "grasp optimisation (NLP, warm-started), random reachable needle",
                 lambda i: None, unit="ms", count_name="nlp_iterations", max_n=200)
 
@@ -235,7 +281,7 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
     warmup = min(cfg.warmup, repeats) if quick else cfg.warmup
     psm = PSM.default()
     items = (planner_items(psm, n_inputs=max(repeats, 16), seed=cfg.seed) + servo_items(psm, repeats, cfg.seed)
-             + grasp_items(cfg.seed))
+             + grasp_items(cfg.seed, 20 if quick else 400) + perception_items(cfg.seed, 25 if quick else 100))
     unknown = sorted(set(cfg.targets) - {it.name for it in items})
     if unknown:
         from planner.errors import ConfigError
@@ -305,6 +351,12 @@ def markdown_table(report: dict[str, Any]) -> str:
         extra = f" ({e['count']['name']}: median {e['count']['median']:g})" if "count" in e else ""
         lines.append(f"| `{name}` | {e['what']}{extra} | {e['median']:.2f} {e['unit']} | {e['p99']:.2f} {e['unit']} "
                      f"| {target} | {verdict} |")
+    perc = report["items"].get("perception_640x480")
+    if perc is not None:
+        hz = 1e3 / perc["median"] if perc["unit"] == "ms" else float("nan")
+        lines += ["", f"Beside the paper (real dVRK): its tracker ran at **8 fps** on a 25 fps stream; ours handles a "
+                  f"640x480 stereo pair in {perc['median']:.2f} ms median (**{hz:.0f} Hz**, one core). The paper's "
+                  f"task took **8 s**; ours is not measured yet (it needs the end-to-end trials of issue 7)."]
     return "\n".join(lines)
 
 

@@ -14,7 +14,8 @@ from planner.errors import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent
 REQUIRED_ITEMS = {"fk_numpy", "fk_pinocchio", "jacobian_numpy", "analytic_ik", "dls_ik", "ruckig_7dof",
-                  "mpc_step_n10", "mpc_step_n20", "dls_step", "grasp_plan"}
+                  "mpc_step_n10", "mpc_step_n20", "dls_step", "grasp_plan", "perception_640x480",
+                  "perception_1280x1024"}
 
 
 def test_quick_bench_schema(tmp_path: Path) -> None:
