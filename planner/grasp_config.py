@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from planner.config_io import integer, mapping, number
 from planner.errors import ConfigError, InvalidInput
 from planner.grasp_prior import GraspPrior
 from planner.psm_params import CONFIG_DIR
@@ -174,34 +175,6 @@ class GraspPlannerConfig:
 # ---------------------------------------------------------------------------------------------- loading
 
 
-def _mapping(node: Any, path: str, keys: tuple[str, ...]) -> dict[str, Any]:
-    if not isinstance(node, dict):
-        raise ConfigError(path or "<root>", node, "a mapping")
-    for key in node:
-        if key not in keys:
-            raise ConfigError(f"{path}.{key}" if path else str(key), node[key], f"one of the known keys {list(keys)}")
-    for key in keys:
-        if key not in node:
-            raise ConfigError(f"{path}.{key}" if path else key, None, "a value (this key is required)")
-    return node
-
-
-def _number(node: Any, path: str, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False) -> float:
-    if isinstance(node, bool) or not isinstance(node, int | float) or not math.isfinite(node):
-        raise ConfigError(path, node, "a finite number")
-    x = float(node)
-    if x < lo or x > hi or (lo_open and x == lo):
-        left = "(" if lo_open else "["
-        raise ConfigError(path, node, f"a number in {left}{lo:g}, {hi:g}]")
-    return x
-
-
-def _integer(node: Any, path: str, lo: int, hi: int) -> int:
-    if isinstance(node, bool) or not isinstance(node, int) or not lo <= node <= hi:
-        raise ConfigError(path, node, f"an integer in [{lo}, {hi}]")
-    return int(node)
-
-
 _PRIOR_KEYS = ("s_mean", "s_std", "roll_mean_rad", "roll_std_rad", "tilt_mean_rad", "tilt_std_rad",
                "depth_mean_m", "depth_std_m", "flip_probability")
 _GRID_KEYS = ("s_steps", "roll_steps", "tilt_steps", "depth_steps")
@@ -209,12 +182,12 @@ _MAX_GRID_STEPS = 1000
 
 
 def _prior(node: Any, path: str) -> GraspPrior:
-    m = _mapping(node, path, _PRIOR_KEYS)
-    v = {k: _number(m[k], f"{path}.{k}") for k in _PRIOR_KEYS}
+    m = mapping(node, path, _PRIOR_KEYS)
+    v = {k: number(m[k], f"{path}.{k}") for k in _PRIOR_KEYS}
     for k in ("s_std", "roll_std_rad", "tilt_std_rad", "depth_std_m"):
-        _number(m[k], f"{path}.{k}", 0.0, math.inf, lo_open=True)
-    _number(m["s_mean"], f"{path}.s_mean", 0.0, 1.0)
-    _number(m["flip_probability"], f"{path}.flip_probability", 0.0, 1.0, lo_open=True)
+        number(m[k], f"{path}.{k}", 0.0, math.inf, lo_open=True)
+    number(m["s_mean"], f"{path}.s_mean", 0.0, 1.0)
+    number(m["flip_probability"], f"{path}.flip_probability", 0.0, 1.0, lo_open=True)
     if v["flip_probability"] >= 1.0:
         raise ConfigError(f"{path}.flip_probability", m["flip_probability"], "a number in (0, 1)")
     try:
@@ -226,8 +199,8 @@ def _prior(node: Any, path: str) -> GraspPrior:
 
 
 def _grid(node: Any, path: str) -> GridSpec:
-    m = _mapping(node, path, _GRID_KEYS)
-    return GridSpec(*(_integer(m[k], f"{path}.{k}", 1, _MAX_GRID_STEPS) for k in _GRID_KEYS))
+    m = mapping(node, path, _GRID_KEYS)
+    return GridSpec(*(integer(m[k], f"{path}.{k}", 1, _MAX_GRID_STEPS) for k in _GRID_KEYS))
 
 
 def config_from_dict(doc: Any, source: str = "<dict>") -> GraspPlannerConfig:
@@ -235,14 +208,14 @@ def config_from_dict(doc: Any, source: str = "<dict>") -> GraspPlannerConfig:
     top = ("prior", "bounds", "keep_out", "jaw_half_width_m", "costs", "pregrasp_backoff_m", "solver",
            "seed_grid", "seed_s_span_stds", "seed_starts", "seed_roll_separation_rad", "fallback_grid",
            "dls_candidates")
-    m = _mapping(doc, "", top)
+    m = mapping(doc, "", top)
     prior = _prior(m["prior"], "prior")
 
-    b = _mapping(m["bounds"], "bounds", ("tilt_max_rad", "depth_min_m", "depth_max_m"))
+    b = mapping(m["bounds"], "bounds", ("tilt_max_rad", "depth_min_m", "depth_max_m"))
     bounds = GraspBounds(
-        tilt_max=_number(b["tilt_max_rad"], "bounds.tilt_max_rad", 0.0, 0.5 * math.pi),
-        depth_min=_number(b["depth_min_m"], "bounds.depth_min_m", 0.0, 0.1),
-        depth_max=_number(b["depth_max_m"], "bounds.depth_max_m", 0.0, 0.1),
+        tilt_max=number(b["tilt_max_rad"], "bounds.tilt_max_rad", 0.0, 0.5 * math.pi),
+        depth_min=number(b["depth_min_m"], "bounds.depth_min_m", 0.0, 0.1),
+        depth_max=number(b["depth_max_m"], "bounds.depth_max_m", 0.0, 0.1),
     )
     if bounds.depth_min >= bounds.depth_max:
         raise ConfigError("bounds.depth_max_m", b["depth_max_m"], f"a number > bounds.depth_min_m ({bounds.depth_min})")
@@ -257,27 +230,27 @@ def config_from_dict(doc: Any, source: str = "<dict>") -> GraspPlannerConfig:
         raise ConfigError("keep_out", m["keep_out"], "a list of {name, anchor, length_m}")
     arcs = []
     for i, node in enumerate(m["keep_out"]):
-        k = _mapping(node, f"keep_out[{i}]", ("name", "anchor", "length_m"))
+        k = mapping(node, f"keep_out[{i}]", ("name", "anchor", "length_m"))
         try:
             anchor = NeedleEnd(k["anchor"])
         except ValueError:
             raise ConfigError(f"keep_out[{i}].anchor", k["anchor"],
                               "'tip' or 'tail' (keep-outs are arcs from one end of the needle)") from None
-        arcs.append(KeepOutArc(str(k["name"]), anchor, _number(k["length_m"], f"keep_out[{i}].length_m", 0.0, 0.1)))
+        arcs.append(KeepOutArc(str(k["name"]), anchor, number(k["length_m"], f"keep_out[{i}].length_m", 0.0, 0.1)))
 
-    c = _mapping(m["costs"], "costs", ("prior", "joint_margin", "joint_margin_band", "distance", "manipulability",
+    c = mapping(m["costs"], "costs", ("prior", "joint_margin", "joint_margin_band", "distance", "manipulability",
                                        "manipulability_threshold"))
     weights = CostWeights(
-        prior=_number(c["prior"], "costs.prior", 0.0, 1e6, lo_open=True),
-        joint_margin=_number(c["joint_margin"], "costs.joint_margin", 0.0, 1e6),
-        joint_margin_band=_number(c["joint_margin_band"], "costs.joint_margin_band", 0.0, 0.5, lo_open=True),
-        distance=_number(c["distance"], "costs.distance", 0.0, 1e6),
-        manipulability=_number(c["manipulability"], "costs.manipulability", 0.0, 1e6),
-        manipulability_threshold=_number(c["manipulability_threshold"], "costs.manipulability_threshold", 0.0, 1.0,
+        prior=number(c["prior"], "costs.prior", 0.0, 1e6, lo_open=True),
+        joint_margin=number(c["joint_margin"], "costs.joint_margin", 0.0, 1e6),
+        joint_margin_band=number(c["joint_margin_band"], "costs.joint_margin_band", 0.0, 0.5, lo_open=True),
+        distance=number(c["distance"], "costs.distance", 0.0, 1e6),
+        manipulability=number(c["manipulability"], "costs.manipulability", 0.0, 1e6),
+        manipulability_threshold=number(c["manipulability_threshold"], "costs.manipulability_threshold", 0.0, 1.0,
                                          lo_open=True),
     )
 
-    s = _mapping(m["solver"], "solver", ("name", "max_iterations", "tolerance", "constraint_tolerance",
+    s = mapping(m["solver"], "solver", ("name", "max_iterations", "tolerance", "constraint_tolerance",
                                          "pose_tolerance_m", "pose_tolerance_rad"))
     try:
         name = SolverName(s["name"])
@@ -285,26 +258,26 @@ def config_from_dict(doc: Any, source: str = "<dict>") -> GraspPlannerConfig:
         raise ConfigError("solver.name", s["name"], f"one of {[n.value for n in SolverName]}") from None
     solver = SolverSettings(
         name=name,
-        max_iterations=_integer(s["max_iterations"], "solver.max_iterations", 1, 10000),
-        tolerance=_number(s["tolerance"], "solver.tolerance", 0.0, 1.0, lo_open=True),
-        constraint_tolerance=_number(s["constraint_tolerance"], "solver.constraint_tolerance", 0.0, 1.0, lo_open=True),
-        pose_tolerance_m=_number(s["pose_tolerance_m"], "solver.pose_tolerance_m", 0.0, 0.01, lo_open=True),
-        pose_tolerance_rad=_number(s["pose_tolerance_rad"], "solver.pose_tolerance_rad", 0.0, 0.1, lo_open=True),
+        max_iterations=integer(s["max_iterations"], "solver.max_iterations", 1, 10000),
+        tolerance=number(s["tolerance"], "solver.tolerance", 0.0, 1.0, lo_open=True),
+        constraint_tolerance=number(s["constraint_tolerance"], "solver.constraint_tolerance", 0.0, 1.0, lo_open=True),
+        pose_tolerance_m=number(s["pose_tolerance_m"], "solver.pose_tolerance_m", 0.0, 0.01, lo_open=True),
+        pose_tolerance_rad=number(s["pose_tolerance_rad"], "solver.pose_tolerance_rad", 0.0, 0.1, lo_open=True),
     )
     return GraspPlannerConfig(
         prior=prior,
         bounds=bounds,
         keep_out=tuple(arcs),
-        jaw_half_width=_number(m["jaw_half_width_m"], "jaw_half_width_m", 0.0, 0.01),
+        jaw_half_width=number(m["jaw_half_width_m"], "jaw_half_width_m", 0.0, 0.01),
         weights=weights,
-        pregrasp_backoff=_number(m["pregrasp_backoff_m"], "pregrasp_backoff_m", 0.0, 0.1),
+        pregrasp_backoff=number(m["pregrasp_backoff_m"], "pregrasp_backoff_m", 0.0, 0.1),
         solver=solver,
         seed_grid=_grid(m["seed_grid"], "seed_grid"),
-        seed_s_span_stds=_number(m["seed_s_span_stds"], "seed_s_span_stds", 0.0, 100.0),
-        seed_starts=_integer(m["seed_starts"], "seed_starts", 1, 100),
-        seed_roll_separation=_number(m["seed_roll_separation_rad"], "seed_roll_separation_rad", 0.0, 3.141592653589793),
+        seed_s_span_stds=number(m["seed_s_span_stds"], "seed_s_span_stds", 0.0, 100.0),
+        seed_starts=integer(m["seed_starts"], "seed_starts", 1, 100),
+        seed_roll_separation=number(m["seed_roll_separation_rad"], "seed_roll_separation_rad", 0.0, 3.141592653589793),
         fallback_grid=_grid(m["fallback_grid"], "fallback_grid"),
-        dls_candidates=_integer(m["dls_candidates"], "dls_candidates", 0, 100000),
+        dls_candidates=integer(m["dls_candidates"], "dls_candidates", 0, 100000),
     )
 
 

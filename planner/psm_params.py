@@ -6,7 +6,6 @@ Pinocchio, MuJoCo) is derived from a `PSMParams`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from planner.config_io import mapping, number
 from planner.errors import ConfigError
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -88,34 +88,12 @@ _SAFETY_KEYS = {f for f in SafetySpec.__dataclass_fields__}
 _TOP_KEYS = {"name", "joints", "tool_tip_rotation", "jaw", "safety", "home"}
 
 
-def _mapping(node: Any, path: str, keys: set[str]) -> dict[str, Any]:
-    if not isinstance(node, dict):
-        raise ConfigError(path, node, "a mapping")
-    unknown = sorted(set(node) - keys)
-    if unknown:
-        raise ConfigError(f"{path}.{unknown[0]}" if path else unknown[0], node[unknown[0]],
-                          f"one of the known keys {sorted(keys)}")
-    missing = sorted(keys - set(node))
-    if missing:
-        raise ConfigError(f"{path}.{missing[0]}" if path else missing[0], None, "a value (key is required)")
-    return node
-
-
-def _number(node: Any, path: str) -> float:
-    if isinstance(node, bool) or not isinstance(node, int | float) or not math.isfinite(node):
-        raise ConfigError(path, node, "a finite number")
-    return float(node)
-
-
 def _positive(node: Any, path: str) -> float:
-    x = _number(node, path)
-    if x <= 0.0:
-        raise ConfigError(path, node, "a number > 0")
-    return x
+    return number(node, path, lo=0.0, lo_open=True)
 
 
 def _joint(node: Any, path: str) -> JointSpec:
-    m = _mapping(node, path, _JOINT_KEYS)
+    m = mapping(node, path, _JOINT_KEYS)
     try:
         jtype = JointType(m["type"])
     except ValueError:
@@ -123,12 +101,12 @@ def _joint(node: Any, path: str) -> JointSpec:
     spec = JointSpec(
         name=str(m["name"]),
         type=jtype,
-        alpha=_number(m["alpha"], f"{path}.alpha"),
-        a=_number(m["a"], f"{path}.a"),
-        D=_number(m["D"], f"{path}.D"),
-        offset=_number(m["offset"], f"{path}.offset"),
-        lower=_number(m["lower"], f"{path}.lower"),
-        upper=_number(m["upper"], f"{path}.upper"),
+        alpha=number(m["alpha"], f"{path}.alpha"),
+        a=number(m["a"], f"{path}.a"),
+        D=number(m["D"], f"{path}.D"),
+        offset=number(m["offset"], f"{path}.offset"),
+        lower=number(m["lower"], f"{path}.lower"),
+        upper=number(m["upper"], f"{path}.upper"),
         max_velocity=_positive(m["max_velocity"], f"{path}.max_velocity"),
         max_acceleration=_positive(m["max_acceleration"], f"{path}.max_acceleration"),
         max_jerk=_positive(m["max_jerk"], f"{path}.max_jerk"),
@@ -140,7 +118,7 @@ def _joint(node: Any, path: str) -> JointSpec:
 
 def params_from_dict(doc: Any, source: str = "<dict>") -> PSMParams:
     """Build and validate `PSMParams` from a parsed YAML document; errors name the key path."""
-    m = _mapping(doc, "", _TOP_KEYS)
+    m = mapping(doc, "", _TOP_KEYS)
     if not isinstance(m["joints"], list) or len(m["joints"]) == 0:
         raise ConfigError("joints", m["joints"], "a non-empty list of joints")
     joints = tuple(_joint(j, f"joints[{i}]") for i, j in enumerate(m["joints"]))
@@ -154,10 +132,10 @@ def params_from_dict(doc: Any, source: str = "<dict>") -> PSMParams:
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-12 or abs(np.linalg.det(R) - 1.0) > 1e-12:
         raise ConfigError("tool_tip_rotation", m["tool_tip_rotation"], "a proper rotation (R^T R = I, det 1)")
 
-    jm = _mapping(m["jaw"], "jaw", _JAW_KEYS)
+    jm = mapping(m["jaw"], "jaw", _JAW_KEYS)
     jaw = JawSpec(
-        lower=_number(jm["lower"], "jaw.lower"),
-        upper=_number(jm["upper"], "jaw.upper"),
+        lower=number(jm["lower"], "jaw.lower"),
+        upper=number(jm["upper"], "jaw.upper"),
         max_velocity=_positive(jm["max_velocity"], "jaw.max_velocity"),
         max_acceleration=_positive(jm["max_acceleration"], "jaw.max_acceleration"),
         max_jerk=_positive(jm["max_jerk"], "jaw.max_jerk"),
@@ -166,16 +144,16 @@ def params_from_dict(doc: Any, source: str = "<dict>") -> PSMParams:
     if jaw.lower >= jaw.upper:
         raise ConfigError("jaw.upper", jaw.upper, f"a number > jaw.lower ({jaw.lower})")
 
-    sm = _mapping(m["safety"], "safety", _SAFETY_KEYS)
+    sm = mapping(m["safety"], "safety", _SAFETY_KEYS)
     safety = SafetySpec(
-        min_insertion=_number(sm["min_insertion"], "safety.min_insertion"),
+        min_insertion=number(sm["min_insertion"], "safety.min_insertion"),
         min_goal_distance_from_rcm=_positive(sm["min_goal_distance_from_rcm"], "safety.min_goal_distance_from_rcm"),
     )
 
     home = m["home"]
     if not isinstance(home, list) or len(home) != len(joints):
         raise ConfigError("home", home, f"a list of {len(joints)} numbers")
-    q_home = np.array([_number(v, f"home[{i}]") for i, v in enumerate(home)])
+    q_home = np.array([number(v, f"home[{i}]") for i, v in enumerate(home)])
     for i, (j, v) in enumerate(zip(joints, q_home, strict=True)):
         if not j.lower <= v <= j.upper:
             raise ConfigError(f"home[{i}]", float(v), f"a value within {j.name}'s limits [{j.lower}, {j.upper}]")
