@@ -23,7 +23,7 @@ from planner.frames import transform
 from planner.ik import analytic_ik, dls_ik
 from planner.kinematics import PSM
 from planner.psm_params import CONFIG_DIR
-from planner.trajectory import MotionLimits, TrajectoryPlanner
+from planner.trajectory import JointTrajectory, MotionLimits, TrajectoryPlanner, TrajectorySamples
 
 PAPER_REFERENCE = CONFIG_DIR / "paper_reference.yaml"
 
@@ -46,7 +46,7 @@ def table1_ideal_m() -> np.ndarray:
 
 
 def run_trial(psm: PSM, planner: TrajectoryPlanner, cfg: DryRunConfig, index: int, p_goal: np.ndarray,
-              rng: np.random.Generator) -> tuple[dict[str, Any], np.ndarray]:
+              rng: np.random.Generator) -> tuple[dict[str, Any], np.ndarray, JointTrajectory, TrajectorySamples]:
     R_home = psm.fk(psm.q_home)[:3, :3]
     T_grasp = transform(R_home, p_goal)
     # Pre-grasp: backed off along the tool's approach axis (tip z) by pregrasp_backoff_m.
@@ -95,7 +95,7 @@ def run_trial(psm: PSM, planner: TrajectoryPlanner, cfg: DryRunConfig, index: in
         "analytic_ik_s": t_analytic,
         "dls_ik_s": t_dls,
     }
-    return record, tips
+    return record, tips, traj, samples
 
 
 def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -116,7 +116,7 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def plot(path: Path, tips_by_trial: dict[int, np.ndarray], goals: np.ndarray, psm: PSM,
-         planner: TrajectoryPlanner, cfg: DryRunConfig) -> None:
+         planner: TrajectoryPlanner, first_path: tuple[JointTrajectory, TrajectorySamples]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,14 +134,7 @@ def plot(path: Path, tips_by_trial: dict[int, np.ndarray], goals: np.ndarray, ps
 
     ax2 = fig.add_subplot(1, 2, 2)
     first = min(tips_by_trial)
-    goal = goals[first % len(goals)]
-    R_home = psm.fk(psm.q_home)[:3, :3]
-    q_g = analytic_ik(psm, transform(R_home, goal))
-    q_p = analytic_ik(psm, transform(R_home, goal - cfg.pregrasp_backoff_m * R_home[:, 2]))
-    W = [np.append(psm.q_home, 0.0), np.append(q_p, cfg.jaw_open_rad), np.append(q_g, cfg.jaw_open_rad),
-         np.append(q_g, cfg.jaw_closed_rad), np.append(psm.q_home, cfg.jaw_closed_rad)]
-    traj = planner.through_waypoints(W)
-    s = traj.sample(cfg.control_rate_hz)
+    traj, s = first_path
     lim = planner.limits
     for i, name in enumerate(lim.names):
         ax2.plot(s.t, s.qd[:, i] / lim.max_velocity[i], label=name)
@@ -162,18 +155,21 @@ def run(cfg: DryRunConfig, out: Path, resume: bool) -> dict[str, Any]:
     log = TrialLog(out, resume)
     write_json(out / CONFIG_FILE, as_dict(cfg))
     tips_by_trial: dict[int, np.ndarray] = {}
+    first_path: tuple[JointTrajectory, TrajectorySamples] | None = None
     for i in range(cfg.trials):
         rng = np.random.default_rng([cfg.seed, i])  # per-trial stream: resumed runs draw the same numbers
         if i in log.done:
             continue
-        record, tips = run_trial(psm, planner, cfg, i, goals[i % len(goals)], rng)
+        record, tips, traj, samples = run_trial(psm, planner, cfg, i, goals[i % len(goals)], rng)
         log.append(record)
         tips_by_trial[i] = tips
+        if first_path is None:
+            first_path = (traj, samples)
         print(f"trial {i + 1:3d}/{cfg.trials}  Table I row {record['table1_row']:2d}  "
               f"path {record['path_duration_s']:.2f} s  DLS {record['dls_iterations']:2d} it  "
               f"tip error at grasp {record['tip_error_at_grasp_mm']:.2e} mm", flush=True)
     summary = summarise(log.records)
     write_json(out / SUMMARY_FILE, summary)
-    if tips_by_trial:
-        plot(out / "dry_run.png", tips_by_trial, goals, psm, planner, cfg)
+    if tips_by_trial and first_path is not None:
+        plot(out / "dry_run.png", tips_by_trial, goals, psm, planner, first_path)
     return summary

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from planner.errors import ConfigError
 
 
-def _check_ranges(obj: object, prefix: str) -> None:
+def check_ranges(obj: object, prefix: str) -> None:
+    """Raise `ConfigError` for any numeric field of dataclass `obj` outside its ``range`` metadata."""
     for f in dataclasses.fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
         lo, hi = f.metadata.get("range", (-math.inf, math.inf))
@@ -41,7 +42,7 @@ class SafetyConfig:
     workspace_upper_rc: tuple[float, ...] = field(default=(0.10, 0.10, -0.06), metadata={"range": (-1.0, 1.0)})
 
     def __post_init__(self) -> None:
-        _check_ranges(self, "safety.")
+        check_ranges(self, "safety.")
         for name in ("workspace_lower_rc", "workspace_upper_rc"):
             if len(getattr(self, name)) != 3:
                 raise ConfigError(f"safety.{name}", getattr(self, name), "3 numbers [m]")
@@ -92,7 +93,7 @@ class MPCConfig:
     polishing: bool = True
 
     def __post_init__(self) -> None:
-        _check_ranges(self, "mpc.")
+        check_ranges(self, "mpc.")
 
 
 @dataclass(frozen=True)
@@ -105,7 +106,7 @@ class DLSConfig:
     time_constant_s: float = field(default=0.2, metadata={"range": (1e-3, 10.0)})
 
     def __post_init__(self) -> None:
-        _check_ranges(self, "dls.")
+        check_ranges(self, "dls.")
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ class ServoConfig:
     dls: DLSConfig = field(default_factory=DLSConfig)
 
     def __post_init__(self) -> None:
-        _check_ranges(self, "")
+        check_ranges(self, "")
 
     @property
     def dt(self) -> float:

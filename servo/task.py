@@ -31,11 +31,11 @@ from numpy.typing import ArrayLike, NDArray
 from estimation.state import NeedleEstimate, TrackStatus
 from planner.checks import as_transform, as_vector
 from planner.errors import ConfigError, PlannerError, Unreachable
-from planner.frames import inverse, transform
+from planner.frames import transform
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
 from planner.trajectory import JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
-from servo.config import _check_ranges
+from servo.config import check_ranges
 from servo.controller import Controller
 from servo.errors import TaskInvariantError
 from servo.pbvs import FOLLOW_OFFSET_WS, pbvs_error
@@ -86,7 +86,7 @@ class TaskConfig:
     motion_timeout_s: float = field(default=20.0, metadata={"range": (0.1, 3600.0)})  # each trajectory state
 
     def __post_init__(self) -> None:
-        _check_ranges(self, "task.")
+        check_ranges(self, "task.")
         for name in ("follow_offset_ws", "follow_point_needle"):
             if len(getattr(self, name)) != 3:
                 raise ConfigError(f"task.{name}", getattr(self, name), "3 numbers [m]")
@@ -298,7 +298,3 @@ class PickupTask:
             return
         self._start_trajectory(t, self.psm.q_home, self.cfg.jaw_closed_rad)
         self._go(t, TaskState.RETURN, f"grasp verified (needle followed the lift to {miss * 1e3:.1f} mm)")
-
-    @property
-    def T_ee_rc(self) -> NDArray[np.float64]:
-        return inverse(self.T_rc_ee)
