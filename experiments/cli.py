@@ -6,13 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments import bench, kinematics_dry_run
+from experiments import bench, kinematics_dry_run, trial
 from experiments.config import apply_overrides, build, read_yaml
 from planner.errors import ConfigError, PlannerError
 
 # Each job name maps to its config schema and its runner.
 JOBS = {
     "kinematics_dry_run": (kinematics_dry_run.DryRunConfig, kinematics_dry_run.run),
+    "pickup_trial": (trial.TrialConfig, trial.run),
 }
 
 

@@ -15,7 +15,7 @@ from experiments.kinematics_dry_run import DryRunConfig
 from planner.errors import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent
-DEFAULT = REPO / "configs" / "default.yaml"
+DEFAULT = REPO / "configs" / "kinematics_dry_run.yaml"
 
 
 def test_default_job_writes_results_and_picture(tmp_path: Path) -> None:

@@ -22,7 +22,7 @@ def test_default_config_values() -> None:
     assert c.keep_out_length(NeedleEnd.TAIL) == 0.008
     assert c.keep_out_length(NeedleEnd.TIP) == 0.005
     assert c.bounds.depth_min < c.prior.depth_mean < c.bounds.depth_max
-    assert c.pregrasp_backoff == 0.010  # one jaw length, as configs/default.yaml
+    assert c.pregrasp_backoff == 0.010  # one jaw length, as configs/kinematics_dry_run.yaml
     assert c.solver.name.value == "ipopt"
     assert c.fallback_grid.size == 2 * 7 * 24 * 3 * 3
 

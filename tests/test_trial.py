@@ -1,0 +1,118 @@
+"""The end-to-end pick-up trial (experiments/trial.py): pure helpers quickly, one whole trial (slow)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from estimation.needle import NeedleModel
+from experiments.cli import JOBS, main
+from experiments.config import apply_overrides, build, read_yaml
+from experiments.trial import (
+    TrialConfig,
+    printable,
+    reorder_board_corners,
+    sim_marker_fractions,
+    state_durations,
+    summarise,
+    task_time,
+)
+from planner.errors import ConfigError
+
+REPO = Path(__file__).resolve().parent.parent
+TRIAL = REPO / "configs" / "default.yaml"
+
+TRANSITIONS = [(0.0, "home", "follow", "started"), (3.0, "follow", "plan", "still"),
+               (3.1, "plan", "follow", "unreachable"), (4.0, "follow", "plan", "still"),
+               (4.0, "plan", "pregrasp", "planned"), (5.0, "pregrasp", "grasp", ""), (5.5, "grasp", "close", ""),
+               (6.5, "close", "verify", ""), (8.0, "verify", "return", "verified"), (9.0, "return", "done", "")]
+
+
+def test_trial_config_is_registered_and_valid() -> None:
+    assert JOBS["pickup_trial"][0] is TrialConfig
+    cfg = build(TrialConfig, read_yaml(TRIAL))
+    assert cfg.servo.control_rate_hz == 500.0
+    assert cfg.calibration.registration == "touch"
+
+
+def test_trial_config_errors_name_the_key() -> None:
+    doc = apply_overrides(read_yaml(TRIAL), ["calibration.registration=guess"])
+    with pytest.raises(ConfigError, match=r"calibration\.registration"):
+        build(TrialConfig, doc)
+
+
+def test_a_servo_rate_other_than_the_sims_is_refused(tmp_path: Path) -> None:
+    assert main(["run", str(TRIAL), "--set", "servo.control_rate_hz=1000", "--out", str(tmp_path)]) == 2
+
+
+def test_sim_markers_paint_the_estimators_needle() -> None:
+    model = NeedleModel.from_yaml()
+    f = sim_marker_fractions(model)
+    assert list(f) == sorted(f)
+    # Band centres from the tail end [rad] back from fractions from the tip.
+    assert sorted((1.0 - x) * model.arc_span for x in f) == pytest.approx(list(model.marker_arc))
+
+
+@pytest.mark.parametrize("flip", ["none", "rows", "cols", "both"])
+def test_board_corners_are_put_back_in_the_labelled_order(flip: str) -> None:
+    cols, rows = 4, 3
+    truth = np.array([[10.0 * i + 1.0, 7.0 * j] for j in range(rows) for i in range(cols)])
+    g = truth.reshape(rows, cols, 2)
+    g = {"none": g, "rows": g[::-1], "cols": g[:, ::-1], "both": g[::-1, ::-1]}[flip]
+    out = reorder_board_corners(g.reshape(-1, 2), cols, rows, truth[0] + 0.3, truth[1] - 0.2)
+    np.testing.assert_array_equal(out, truth)
+
+
+def test_task_time_runs_from_the_last_follow_to_the_verified_grasp() -> None:
+    assert task_time(TRANSITIONS) == pytest.approx(4.0)
+    assert task_time(TRANSITIONS[:8]) is None
+
+
+def test_state_durations_add_up_to_the_trial() -> None:
+    d = state_durations(TRANSITIONS, 9.5)
+    assert d["follow"] == pytest.approx(3.0 + 0.9)
+    assert d["done"] == pytest.approx(0.5)
+    assert sum(d.values()) == pytest.approx(9.5)
+
+
+def test_summary_counts_classes_and_prints_flat() -> None:
+    cfg = build(TrialConfig, read_yaml(TRIAL))
+    recs = [{"outcome": "success", "task_completed": True, "tip_error_ws_mm": [1.0, -2.0, 2.0],
+             "tip_error_mm": 3.0, "task_time_s": 4.0, "calibration": {"stereo_rms_px": 0.1}},
+            {"outcome": "miss", "task_completed": False, "tip_error_ws_mm": None, "tip_error_mm": None,
+             "task_time_s": None, "calibration": {}}]
+    s = summarise(recs, cfg)
+    assert (s["n_trials"], s["n_success"], s["n_miss"], s["n_fail"]) == (2, 1, 1, 0)
+    assert s["success_rate"] == 0.5
+    assert s["tip_error_mm"]["per_axis"]["y"] == {"mean": 2.0, "max": 2.0}
+    assert s["task_time_s"] == {"mean": 4.0, "max": 4.0}
+    flat = printable(s)
+    for key, value in flat.items():
+        if isinstance(value, dict):
+            assert all(isinstance(v, int | float) for v in value.values()), key
+    json.dumps(s, allow_nan=False)
+
+
+@pytest.mark.slow
+def test_one_trial_end_to_end(tmp_path: Path) -> None:
+    """The whole pipeline on the ideal bench: it must end (any class) within its budget, scored honestly."""
+    # 4 touched corners instead of 10 (the registration is exact on the ideal bench either way); the 12
+    # stereo views stay: 6 gave a 1.5 mm T_ws_ee error.
+    args = ["run", str(TRIAL), "--out", str(tmp_path), "--set", "calibration.touch_points=4"]
+    assert main(args) == 0
+    rec = json.loads((tmp_path / "trials.jsonl").read_text().splitlines()[0])
+    assert rec["error"] is None, rec["error"]
+    assert rec["outcome"] in {"success", "held_elsewhere", "miss", "no_grasp", "fail"}
+    assert rec["sim_time_s"] <= 40.0 + 1e-9
+    assert rec["calibration"]["T_ws_ee_position_error_mm"] < 1.0
+    assert rec["calibration"]["T_rc_ws_position_error_mm"] < 1.0
+    assert rec["estimation_error_tracking"]["frames_with_pose"] > 0
+    assert not math.isnan(rec["estimation_error_tracking"]["position_mm"]["median"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["n_trials"] == 1
+    assert summary["controller"] == "mpc"
+    assert (tmp_path / "trial_000.png").stat().st_size > 10_000
