@@ -146,6 +146,7 @@ class PickupTask:
         self._replan_after = -math.inf
         self._plan: GraspPlanLike | None = None
         self._lift_centre_before: NDArray[np.float64] | None = None
+        self._last_valid: NeedleEstimate | None = None  # newest estimate that passed `_valid`
         self._q_lift: NDArray[np.float64] | None = None
 
     # ---------------------------------------------------------------------------------------- helpers
@@ -175,6 +176,11 @@ class PickupTask:
     def _valid(self, t: float, est: NeedleEstimate | None) -> bool:
         return (est is not None and est.status is not TrackStatus.LOST and est.T_ee_needle is not None
                 and t - est.timestamp <= self.cfg.max_estimate_age_s)
+
+    def _valid_since(self, t0: float) -> NeedleEstimate | None:
+        """The newest valid estimate captured at or after time `t0` [s], if any."""
+        est = self._last_valid
+        return est if est is not None and est.timestamp >= t0 else None
 
     def _T_rc_needle(self, est: NeedleEstimate) -> NDArray[np.float64]:
         if est.T_rc_needle is not None:
@@ -206,6 +212,8 @@ class PickupTask:
     def step(self, t: float, estimate: NeedleEstimate | None) -> TaskOutput:
         """One control tick at time t [s] with the newest estimate (or None)."""
         valid = self._valid(t, estimate)
+        if valid:
+            self._last_valid = estimate
         s = self.state
         mode = "idle"
         timeout = self.cfg.follow_timeout_s if s is TaskState.FOLLOW else self.cfg.motion_timeout_s
@@ -262,11 +270,14 @@ class PickupTask:
         elif s is TaskState.CLOSE:
             mode = "trajectory"
             if self._play(t) and self._elapsed_beyond(t, self.cfg.jaw_settle_s):
-                self._begin_lift(t, estimate if valid else None)
+                # The needle before the lift: the newest valid estimate taken after the jaw closed.
+                self._begin_lift(t, self._valid_since(self._traj_t0 + _require(self._traj, "a trajectory").duration))
         elif s is TaskState.VERIFY:
             mode = "trajectory"
             if self._play(t) and self._elapsed_beyond(t, self.cfg.lift_hold_s):
-                self._finish_verify(t, estimate if valid else None)
+                # After: the newest valid estimate taken while holding at the top (one dropped or late frame
+                # at this very tick must not fail a held grasp; an estimate from before the lift never counts).
+                self._finish_verify(t, self._valid_since(self._traj_t0 + _require(self._traj, "a trajectory").duration))
         else:
             mode = "idle"
         return TaskOutput(t=t, state=self.state, q=self._q.copy(), jaw=self._jaw, mode=mode)

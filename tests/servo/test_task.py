@@ -177,3 +177,21 @@ def test_mpc_runs_the_same_sequence(psm: PSM) -> None:
     task = PickupTask(psm, make_controller("mpc", ServoConfig(), psm), FakePlanner(psm), EYE, EYE)
     run(task, psm, grasped_script(psm), 30.0)
     assert states(task)[-1] == "done"
+
+
+def test_verify_uses_the_newest_estimate_of_the_hold(psm: PSM) -> None:
+    """No frame arrives in the last 0.5 s of the hold: the estimate taken earlier in the hold verifies it,
+    so a dropped or late frame at the deciding tick does not fail a held grasp."""
+    task = make_task(psm)
+    grasped = grasped_script(psm)
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate | None:
+        if task.state is TaskState.VERIFY and task._traj is not None:
+            lift_end = task._traj_t0 + task._traj.duration
+            if t > lift_end + 0.5:
+                return None
+        return grasped(t, task)
+
+    run(task, psm, script, 30.0)
+    assert states(task)[-1] == "done"
+    assert "verified" in task.transitions[-2].reason
