@@ -76,7 +76,10 @@ needle:
   density: 7850.0            # [kg/m^3] stainless steel -> ~0.15 g
   rgba: [0.78, 0.80, 0.84, 1.0]
   markers:
-    arc_fractions_from_tip: [0.15, 0.5, 0.85]   # tip-side, middle (the tracked one), tail-side
+    # configs/needle.yaml's bands (165, 80, 20 deg from the tail end of the 180 deg arc), as arc fractions
+    # from the tip (1 - angle / 180 deg): the estimator's model and the painted needle must agree, and
+    # experiments refuse a sim config where they do not. Tip-side, middle (the tracked one), tail-side.
+    arc_fractions_from_tip: [0.08333333333333333, 0.5555555555555556, 0.8888888888888888]
     length: 0.003            # [m] painted bands, 3 mm along the wire
     diameter: 0.0014         # [m] sleeves over the 0.8 mm wire, visible from any side
     rgba: [0.10, 0.85, 0.15, 1.0]

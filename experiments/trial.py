@@ -133,16 +133,25 @@ def sim_marker_fractions(model: NeedleModel) -> tuple[float, float, float]:
 
 
 def sim_config_for(model: NeedleModel, path: str) -> SimConfig:
-    """The sim config at `path`, its needle painted as configs/needle.yaml says (so both sides agree)."""
+    """The sim config at `path`, checked to build the needle of configs/needle.yaml (radius, wire, bands).
+
+    A mismatch is a `ConfigError` naming the sim key: the estimator would track a needle that is not there.
+    """
     cfg = load_sim_config(path)
     n = cfg.needle
     if not (math.isclose(n.radius, model.radius, rel_tol=1e-9)
             and math.isclose(n.wire_diameter, model.wire_diameter, rel_tol=1e-9)):
         raise ConfigError("sim_config.needle", {"radius": n.radius, "wire_diameter": n.wire_diameter},
                           f"the needle of configs/needle.yaml (radius {model.radius}, wire {model.wire_diameter})")
-    markers = dataclasses.replace(n.markers, arc_fractions_from_tip=sim_marker_fractions(model),
-                                  length=model.band_length)
-    return dataclasses.replace(cfg, needle=dataclasses.replace(n, markers=markers))
+    want = sim_marker_fractions(model)
+    have = tuple(sorted(n.markers.arc_fractions_from_tip))
+    if not all(math.isclose(a, b, abs_tol=1e-9) for a, b in zip(have, want, strict=True)):
+        raise ConfigError("sim_config.needle.markers.arc_fractions_from_tip", list(have),
+                          f"the bands of configs/needle.yaml as fractions from the tip, {[round(f, 6) for f in want]}")
+    if not math.isclose(n.markers.length, model.band_length, rel_tol=1e-9):
+        raise ConfigError("sim_config.needle.markers.length", n.markers.length,
+                          f"configs/needle.yaml's band_length {model.band_length}")
+    return cfg
 
 
 def rotation_angle_deg(R: Array) -> float:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from experiments.trial import (
     TrialConfig,
     printable,
     reorder_board_corners,
+    sim_config_for,
     sim_marker_fractions,
     state_durations,
     summarise,
@@ -55,6 +57,19 @@ def test_sim_markers_paint_the_estimators_needle() -> None:
     assert list(f) == sorted(f)
     # Band centres from the tail end [rad] back from fractions from the tip.
     assert sorted((1.0 - x) * model.arc_span for x in f) == pytest.approx(list(model.marker_arc))
+
+
+def test_a_sim_needle_unlike_the_estimators_is_refused(tmp_path: Path) -> None:
+    """The shipped sim configs paint configs/needle.yaml's bands; a different layout is a named error."""
+    model = NeedleModel.from_yaml()
+    for name in ("sim_default.yaml", "sim_gap.yaml"):
+        sim_config_for(model, name)  # agrees: no error
+    text = (REPO / "configs" / "sim_default.yaml").read_text()
+    bad = tmp_path / "sim_bad.yaml"
+    bad.write_text(re.sub(r"arc_fractions_from_tip: \[[^]]*\]", "arc_fractions_from_tip: [0.15, 0.5, 0.85]", text))
+    with pytest.raises(ConfigError) as info:
+        sim_config_for(model, str(bad))
+    assert info.value.key_path == "sim_config.needle.markers.arc_fractions_from_tip"
 
 
 @pytest.mark.parametrize("flip", ["none", "rows", "cols", "both"])
