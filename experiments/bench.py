@@ -8,18 +8,15 @@ iterations) it is recorded beside the times. Nothing here asserts a timing: CI o
 from __future__ import annotations
 
 import math
-import os
-import platform
-import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from experiments.environment import git_commit, machine_info, versions
 from experiments.results import write_json
 from planner.casadi_fk import fk_function
 from planner.ik import analytic_ik, dls_ik
@@ -29,8 +26,6 @@ from planner.trajectory import JointState, MotionLimits, TrajectoryPlanner
 BENCH_FILE = "bench.json"
 README_START = "<!-- bench:start -->"
 README_END = "<!-- bench:end -->"
-VERSIONED = ("numpy", "casadi", "pin", "ruckig", "osqp", "opencv-python-headless", "filterpy", "mujoco",
-             "robosuite")
 
 
 @dataclass(frozen=True)
@@ -241,39 +236,6 @@ def grasp_items(seed: int, n_cases: int = 400) -> list[Item]:
 
     item.call = call
     return [item]
-
-
-def machine_info() -> dict[str, Any]:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
-
-
-def versions() -> dict[str, str]:
-    out = {}
-    for name in VERSIONED:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
-
-def git_commit() -> str:
-    try:
-        res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                             cwd=Path(__file__).resolve().parent)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, check=True, cwd=Path(__file__).resolve().parent).stdout.strip()
-        return res.stdout.strip() + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
