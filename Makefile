@@ -24,6 +24,7 @@ test: setup
 	$(BIN)/python -m pytest -m "not slow"
 
 test-all: setup
+	$(BIN)/pip install --quiet "ray==2.61.0"  # the optional Ray backend, so its test runs instead of skipping
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 

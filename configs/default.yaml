@@ -8,6 +8,7 @@ sim_config: sim_default.yaml   # the ideal bench (no reality gap, no camera faul
 controller: mpc
 time_budget_s: 40.0            # a trial ends here whatever its state (the paper's task took 8 s)
 picture: true                  # trial_XXX.png: the left view at the grasp, trajectories, states
+video_trials: 1                # trial_000.gif: the left view with the markers, the estimate, the plan, the state
 calibration:
   stereo_views: 12             # rendered 3 mm board views (>= 3 for Zhang)
   registration: touch          # the paper's 10 corners touched with the tool tip ("ground_truth" = shortcut)

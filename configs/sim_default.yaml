@@ -118,6 +118,9 @@ camera:
   # MuJoCo's default 4x multisampling: smooth edges for sub-pixel corners and centroids. 0 renders ~2.4x
   # faster on the CPU (Mesa llvmpipe) with aliased edges.
   msaa_samples: 4
+  # Shadows (and reflections) of the endoscope light: the real view has them. Off renders a stereo pair
+  # ~1.4x faster on the CPU (88 -> 64 ms at 640x480 with 4x MSAA; 38 -> 29 ms without MSAA).
+  shadows: true
   pose:                              # left camera, 120 mm from the needle centre along its normal
     position: [0.129282, 0.129282, 0.114282]
     look_at: [0.060, 0.060, 0.045]

@@ -19,6 +19,7 @@ import yaml
 
 from experiments.config import as_dict
 from experiments.results import CONFIG_FILE, SUMMARY_FILE, TrialLog, write_json
+from experiments.runner import RunOptions
 from planner.frames import transform
 from planner.ik import analytic_ik, dls_ik
 from planner.kinematics import PSM
@@ -148,11 +149,11 @@ def plot(path: Path, tips_by_trial: dict[int, np.ndarray], goals: np.ndarray, ps
     plt.close(fig)
 
 
-def run(cfg: DryRunConfig, out: Path, resume: bool) -> dict[str, Any]:
+def run(cfg: DryRunConfig, out: Path, options: RunOptions) -> dict[str, Any]:
     psm = PSM.default()
     planner = TrajectoryPlanner(MotionLimits.for_psm(psm))
     goals = table1_ideal_m()
-    log = TrialLog(out, resume)
+    log = TrialLog(out, options.resume)
     write_json(out / CONFIG_FILE, as_dict(cfg))
     tips_by_trial: dict[int, np.ndarray] = {}
     first_path: tuple[JointTrajectory, TrajectorySamples] | None = None

@@ -7,16 +7,26 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import Any
 
 TRIALS_FILE = "trials.jsonl"
 CONFIG_FILE = "config_resolved.json"
 SUMMARY_FILE = "summary.json"
+ENVIRONMENT_FILE = "environment.json"  # machine, versions and commit of the run (for rebuilt reports)
+
+
+def trial_index(record: dict[str, Any]) -> Hashable:
+    return int(record["trial"])
 
 
 class TrialLog:
-    def __init__(self, run_dir: Path, resume: bool) -> None:
+    """`key(record)` identifies a trial (default: its index; the ablation adds the controller)."""
+
+    def __init__(self, run_dir: Path, resume: bool,
+                 key: Callable[[dict[str, Any]], Hashable] = trial_index) -> None:
+        self.key = key
         self.path = run_dir / TRIALS_FILE
         run_dir.mkdir(parents=True, exist_ok=True)
         if not resume and self.path.exists():
@@ -26,19 +36,11 @@ class TrialLog:
             self.path.write_text("".join(json.dumps(r) + "\n" for r in self.records))
 
     def _read(self) -> list[dict[str, Any]]:
-        if not self.path.exists():
-            return []
-        records = []
-        for line in self.path.read_text().splitlines():
-            try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError:
-                break  # a line cut by a kill: that trial is redone
-        return records
+        return read_records(self.path.parent)
 
     @property
-    def done(self) -> set[int]:
-        return {int(r["trial"]) for r in self.records}
+    def done(self) -> set[Hashable]:
+        return {self.key(r) for r in self.records}
 
     def append(self, record: dict[str, Any]) -> None:
         with self.path.open("a") as f:
@@ -46,6 +48,21 @@ class TrialLog:
             f.flush()
             os.fsync(f.fileno())
         self.records.append(record)
+
+
+def read_records(run_dir: Path) -> list[dict[str, Any]]:
+    """The finished trials of a run directory, in file order (a line cut by a kill ends the list: that
+    trial is redone on resume)."""
+    path = run_dir / TRIALS_FILE
+    if not path.exists():
+        return []
+    records = []
+    for line in path.read_text().splitlines():
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return records
 
 
 def write_json(path: Path, data: Any) -> None:

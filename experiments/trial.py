@@ -32,25 +32,28 @@ import numpy as np
 from numpy.typing import NDArray
 
 import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from estimation.calibration import ChessboardSpec, calibrate_extrinsics, calibrate_stereo, find_corners
-from estimation.camera import StereoRig as EstimatedRig
 from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
 from estimation.pipeline import NeedlePipeline
-from estimation.registration import register_points
 from estimation.state import NeedleEstimate
+from experiments.assistant import AssistantConfig, AssistantScript, start_pose
+from experiments.calibration import Calibration, CalibrationConfig, calibrate, rotation_angle_deg
 from experiments.config import as_dict
-from experiments.results import CONFIG_FILE, SUMMARY_FILE, TrialLog, write_json
-from planner.errors import ConfigError, Unreachable
-from planner.frames import inverse, transform
+from experiments.environment import environment
+from experiments.report import load_paper_reference, write_report
+from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, TrialLog, write_json
+from experiments.runner import Progress, RunOptions, execute
+from experiments.servo_metrics import CommandStream, ServoRecorder, servo_metrics
+from experiments.stats import printable, stats
+from experiments.video import TrialVideo, overlay_from_estimate
+from planner.errors import ConfigError
+from planner.frames import inverse
 from planner.grasp_params import NeedleGeometry
 from planner.grasp_plan import GraspPlan, GraspPlanner
-from planner.ik import analytic_ik
 from planner.kinematics import PSM
 from servo import make_controller
 from servo.config import ServoConfig
 from servo.task import TERMINAL, PickupTask, TaskConfig, TaskState
-from sim_bridge.calibration_scene import BoardKind, CalibrationSession
 from sim_bridge.config import SimConfig, load_sim_config
 from sim_bridge.grasp_eval import GraspOutcome, HoldMonitor, classify, grasp_placement
 from sim_bridge.world import SimWorld
@@ -59,39 +62,9 @@ Array = NDArray[np.float64]
 
 # Log the true tip and needle every this many control ticks: 50 Hz at 500 Hz, enough for the plots.
 LOG_EVERY_TICKS = 10
-# Moves of the scripted operator onto each corner: the first aims by IK, the next correct the servo's
-# steady-state error seen on the true tip (a human adjusts by eye until the tip sits on the corner).
-TOUCH_PASSES = 3
 
 
 # ------------------------------------------------------------------------------------------ config
-
-
-@dataclass(frozen=True)
-class CalibrationConfig:
-    # Views of the 3 mm stereo board: Zhang needs >= 3; 12 views at random tilts give a sub-0.1 px fit
-    # in the sim and take ~2 s to render and detect.
-    stereo_views: int = field(default=12, metadata={"range": (3, 100)})
-    # How T_rc_ws is found: "touch" = the paper's board corners touched with the tool tip and registered;
-    # "ground_truth" = a SHORTCUT (the true T_rc_ws), reported loudly in the results.
-    registration: Literal["touch", "ground_truth"] = "touch"
-    # The paper touches 10 corners.
-    touch_points: int = field(default=10, metadata={"range": (3, 50)})
-    # The operator rests the tool this far above each corner [m] along ws z, so the jaws do not press
-    # on the board (a contact would bend the reading); the recorded point is corrected by it.
-    touch_hover_m: float = field(default=0.001, metadata={"range": (0.0, 0.01)})
-    # Settling time after each move before the tip is read [s]: ~5 servo time constants (20 Hz servos).
-    touch_settle_s: float = field(default=0.3, metadata={"range": (0.0, 5.0)})
-
-
-@dataclass(frozen=True)
-class AssistantConfig:
-    # The assistant moves the needle about its start pose (the paper's operator), then holds it still.
-    wander_s: float = field(default=2.0, metadata={"range": (0.0, 60.0)})
-    # 3 mm and 3 deg at up to 0.3 Hz: a slow hand, within the estimator's constant-velocity model.
-    wander_amplitude_m: float = field(default=0.003, metadata={"range": (0.0, 0.03)})
-    wander_angle_rad: float = field(default=0.05, metadata={"range": (0.0, 0.5)})
-    wander_max_frequency_hz: float = field(default=0.3, metadata={"range": (0.0, 5.0)})
 
 
 @dataclass(frozen=True)
@@ -108,10 +81,13 @@ class TrialConfig:
     seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
     trials: int = field(default=1, metadata={"range": (1, 10_000)})
     sim_config: str = "sim_default.yaml"
-    controller: Literal["mpc", "dls"] = "mpc"
+    # "both" is the ablation: every trial runs once with each controller, on the same seed and needle path.
+    controller: Literal["mpc", "dls", "both"] = "mpc"
     # A trial ends after this much sim time whatever the state [s]; the paper's task took 8 s.
     time_budget_s: float = field(default=40.0, metadata={"range": (1.0, 600.0)})
     picture: bool = True
+    # Trials 0 .. video_trials-1 also get trial_XXX.gif: the left view with the estimate, the plan and the state.
+    video_trials: int = field(default=0, metadata={"range": (0, 10_000)})
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     assistant: AssistantConfig = field(default_factory=AssistantConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
@@ -154,33 +130,6 @@ def sim_config_for(model: NeedleModel, path: str) -> SimConfig:
     return cfg
 
 
-def rotation_angle_deg(R: Array) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(R)) - 1.0)))))
-
-
-def reorder_board_corners(corners: Array, cols: int, rows: int, origin_px: Array, next_px: Array) -> Array:
-    """`corners` (cols*rows, 2) in the one of their four row/column orders whose first corner is nearest
-    `origin_px` and second nearest `next_px` (the human points at the board's origin corner and the next
-    corner along x: a chessboard with an even number of squares each way looks the same turned or flipped,
-    so the detector alone cannot tell where its origin is)."""
-    grid = corners.reshape(rows, cols, 2)
-    best, best_d = corners, math.inf
-    for g in (grid, grid[::-1], grid[:, ::-1], grid[::-1, ::-1]):
-        flat = g.reshape(-1, 2)
-        d = float(np.linalg.norm(flat[0] - origin_px) + np.linalg.norm(flat[1] - next_px))
-        if d < best_d:
-            best, best_d = flat, d
-    return best
-
-
-def stats(values: list[float]) -> dict[str, float | None]:
-    """Mean, median and max of `values`; None for each when there are none (JSON has no NaN)."""
-    v = np.asarray(values, dtype=float)
-    if v.size == 0:
-        return {"mean": None, "median": None, "max": None}
-    return {"mean": float(v.mean()), "median": float(np.median(v)), "max": float(v.max())}
-
-
 def state_durations(transitions: list[tuple[float, str, str, str]], t_end: float) -> dict[str, float]:
     """Time spent in each state [s] from the transition list (t, source, target, reason)."""
     out: dict[str, float] = {}
@@ -202,14 +151,6 @@ def task_time(transitions: list[tuple[float, str, str, str]]) -> float | None:
 # ------------------------------------------------------------------------------------------ calibration
 
 
-@dataclass
-class Calibration:
-    rig: EstimatedRig
-    T_ws_ee: Array
-    T_rc_ws: Array
-    report: dict[str, Any]
-
-
 class GraspAdapter:
     """`PickupTask`'s planner interface over `GraspPlanner` for one needle geometry; keeps the last plan."""
 
@@ -225,121 +166,6 @@ class GraspAdapter:
         return self.last
 
 
-def calibrate(world: SimWorld, cfg: CalibrationConfig, seed: int) -> Calibration:
-    """Stereo and extrinsic calibration from rendered boards, then T_rc_ws; leaves the world reset."""
-    gt = world.ground_truth
-    session = CalibrationSession(world)
-    try:
-        s = session.spec(BoardKind.STEREO)
-        board = ChessboardSpec(*s.inner_corners, s.square)
-        left, right = [], []
-        for T in session.random_stereo_poses(cfg.stereo_views, seed=seed):
-            f = session.capture(BoardKind.STEREO, T)
-            cl, cr = find_corners(f.left, board), find_corners(f.right, board)
-            if cl is not None and cr is not None:
-                left.append(cl)
-                right.append(cr)
-        stereo = calibrate_stereo(left, right, board, (world.cfg.camera.width, world.cfg.camera.height))
-        rig = stereo.rig
-
-        e = session.spec(BoardKind.EXTRINSIC)
-        eboard = ChessboardSpec(*e.inner_corners, e.square)
-        T_world_board = session.extrinsic_board_on_floor()  # the layout: where the board was laid on /ws
-        f = session.capture(BoardKind.EXTRINSIC, T_world_board)
-        corners = find_corners(f.left, eboard)
-        if corners is None:
-            raise ConfigError("calibration.extrinsic_board", None, "a board the corner detector finds")
-        labels = session.true_corner_pixels(BoardKind.EXTRINSIC, "left")  # the human labels the origin
-        corners = reorder_board_corners(corners, eboard.cols, eboard.rows, labels[0], labels[1])
-        ext = calibrate_extrinsics(corners, eboard, rig.left)
-        T_ws_board = inverse(world.cfg.workspace.T_world_ws) @ T_world_board
-        T_ws_ee = T_ws_board @ ext.T_ws_ee  # the board's frame, placed in ws by the layout
-    finally:
-        session.close()  # parks the boards, resets the world (needle back in the assistant's hand)
-
-    T_ws_ee_true = inverse(gt.T_world_ws) @ gt.rig.T_world_left
-    report: dict[str, Any] = {
-        "stereo_views_used": len(left),
-        "stereo_rms_px": stereo.rms,
-        "extrinsic_rms_px": ext.rms,
-        "T_ws_ee_position_error_mm": float(np.linalg.norm(T_ws_ee[:3, 3] - T_ws_ee_true[:3, 3]) * 1e3),
-        "T_ws_ee_rotation_error_deg": rotation_angle_deg(T_ws_ee[:3, :3].T @ T_ws_ee_true[:3, :3]),
-        "baseline_mm": rig.baseline * 1e3,
-    }
-    if cfg.registration == "ground_truth":
-        T_rc_ws = gt.T_rc_ws()
-        report["T_rc_ws_source"] = "SHORTCUT: true T_rc_ws from the simulator (no touch registration)"
-    else:
-        T_rc_ws, reg = touch_registration(world, cfg, seed)
-        report.update(reg)
-        report["T_rc_ws_source"] = "touch registration (nominal FK of measured joints)"
-    T_true = gt.T_rc_ws()
-    report["T_rc_ws_position_error_mm"] = float(np.linalg.norm(T_rc_ws[:3, 3] - T_true[:3, 3]) * 1e3)
-    report["T_rc_ws_rotation_error_deg"] = rotation_angle_deg(T_rc_ws[:3, :3].T @ T_true[:3, :3])
-    return Calibration(rig, T_ws_ee, T_rc_ws, report)
-
-
-def touch_corners_ws(world: SimWorld, n: int, seed: int) -> Array:
-    """`n` corners of the /ws floor's 10 mm grid near the needle (in reach, spread over a 40 mm patch)."""
-    sq = world.cfg.workspace.square
-    T_ws_needle = inverse(world.cfg.workspace.T_world_ws) @ world.cfg.needle.T_world_needle
-    c = np.round(T_ws_needle[:2, 3] / sq)
-    rng = np.random.default_rng(seed)
-    # Candidate corners within +-2 squares of the grid corner under the needle: a 40 mm patch, the
-    # paper's spread of touched corners across the workspace in front of the camera.
-    cand = np.array([[c[0] + i, c[1] + j] for i in range(-2, 3) for j in range(-2, 3)]) * sq
-    pick = rng.choice(len(cand), size=min(n, len(cand)), replace=False)
-    return np.c_[cand[pick], np.zeros(len(pick))]
-
-
-def touch_registration(world: SimWorld, cfg: CalibrationConfig, seed: int) -> tuple[Array, dict[str, Any]]:
-    """The paper's T_rc_ws: the operator puts the tool tip on board corners; the pipeline records each
-    corner's ws coordinates (from the board) and the tip in rc from NOMINAL FK of the MEASURED joints.
-
-    The scripted operator (the human) uses ground truth to decide where to move (true T_world_rc and the
-    tip's true pose), nothing else: the recorded point is what the robot reports."""
-    gt = world.ground_truth
-    psm = PSM(world.params)
-    arm = world.arm
-    corners_ws = touch_corners_ws(world, cfg.touch_points, seed)
-    hover = np.array([0.0, 0.0, cfg.touch_hover_m])
-    # The touching point is the end of the closed jaws, `jaw_length` along tip z from the tip frame's
-    # origin (the jaw hinge; the jaws extend along +z): the hinge itself cannot reach the board.
-    jaw_end = np.array([0.0, 0.0, world.params.jaw.length, 1.0])
-    R_tip = psm.fk(psm.q_home)[:3, :3]  # the home orientation: the jaws point down toward the floor
-    arm.jaw.move_jp(0.0)  # jaws closed (blades together), as one touches with a closed needle driver
-    recorded_rc, used_ws = [], []
-    for p_ws in corners_ws:
-        # The operator's aim: the jaw end on the true corner (plus hover), in the true rc frame.
-        p_world = gt.T_world_ws @ np.append(p_ws + hover, 1.0)
-        p_rc_true = (inverse(gt.T_world_rc()) @ p_world)[:3]
-        p_hinge = p_rc_true - world.params.jaw.length * R_tip[:, 2]
-        try:
-            q_goal = analytic_ik(psm, transform(R_tip, p_hinge), q_ref=arm.measured_js().position)
-        except Unreachable:
-            continue
-        # The human corrects by eye until the jaw end sits on the corner: passes on the TRUE jaw end.
-        for _ in range(TOUCH_PASSES):
-            arm.move_jp(q_goal)
-            while arm.is_busy():
-                world.tick()
-            world.run_for(cfg.touch_settle_s)
-            err = p_rc_true - (gt.T_rc_tip() @ jaw_end)[:3]
-            q_goal = analytic_ik(psm, transform(R_tip, psm.fk(q_goal)[:3, 3] + err), q_ref=q_goal)
-        # What the pipeline records: NOMINAL FK of the MEASURED joints (what the dVRK reports).
-        recorded_rc.append((arm.measured_cp().T_rc_tip @ jaw_end)[:3])
-        used_ws.append(p_ws + hover)
-    arm.move_jp(psm.q_home)
-    while arm.is_busy():
-        world.tick()
-    if len(used_ws) < 3:
-        raise ConfigError("calibration.touch_points", len(used_ws), ">= 3 reachable board corners")
-    reg = register_points(np.array(used_ws), np.array(recorded_rc))
-    world.reset()
-    return reg.T_b_a, {"touch_points_used": len(used_ws), "registration_rms_mm": reg.rms * 1e3,
-                       "registration_max_mm": reg.max * 1e3}
-
-
 # ------------------------------------------------------------------------------------------ one trial
 
 
@@ -349,27 +175,36 @@ def _fmt(x: float | None) -> str:
 
 
 def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: NeedleModel,
-              est_config: EstimationConfig, cfg: TrialConfig, index: int) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One pick-up trial from a reset world; returns the JSON record and the arrays for the picture."""
+              est_config: EstimationConfig, cfg: TrialConfig, index: int, controller_name: str,
+              video_path: Path | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One pick-up trial from a reset world; returns the JSON record and the arrays for the picture.
+
+    With `video_path`, the left view of every kept frame, with the estimate, the plan and the state drawn
+    on it, goes to that GIF (`experiments.video`).
+
+    Everything random in the trial is drawn from ``(cfg.seed, index)`` (the needle's start pose, the
+    assistant's wander, the camera's faults), never from the trials run before it in this world, and
+    never from the controller: both controllers of the ablation see the same needle path.
+    """
     wall0 = time.perf_counter()
-    world.reset()
+    world.reset(episode_seed=cfg.seed * 100_003 + index)
     gt = world.ground_truth
     psm = PSM(world.params)
     T_rc_ee = cal.T_rc_ws @ cal.T_ws_ee
     pipeline = NeedlePipeline(cal.rig, model, est_config, T_rc_ee=T_rc_ee)
-    controller = make_controller(cfg.controller, cfg.servo, psm)
+    recorder = ServoRecorder(make_controller(controller_name, cfg.servo, psm))  # type: ignore[arg-type]
+    stream = CommandStream(world.period)
     adapter = GraspAdapter(planner, NeedleGeometry(model.radius, model.arc_span, model.end_angles[0]))
-    task = PickupTask(psm, controller, adapter, cal.T_rc_ws, cal.T_ws_ee, cfg.task)
+    task = PickupTask(psm, recorder, adapter, cal.T_rc_ws, cal.T_ws_ee, cfg.task)  # type: ignore[arg-type]
     hold = HoldMonitor(gt)
     arm, camera = world.arm, world.camera
     jaw_length = world.params.jaw.length
 
-    a = cfg.assistant
     rng = np.random.default_rng([cfg.seed, index])
-    if a.wander_s > 0.0:
-        world.grasper.wander(world.time, a.wander_amplitude_m, a.wander_angle_rad, a.wander_max_frequency_hz,
-                             int(rng.integers(2**31)))
-    stilled = a.wander_s <= 0.0
+    T_start = start_pose(gt.T_world_needle(), gt.T_world_ws[:3, :3], cfg.assistant, rng)
+    assistant = AssistantScript(world.grasper, cfg.assistant, T_start, int(rng.integers(2**31)))
+    assistant.start(world.time)
+    video = TrialVideo(video_path, fps=camera.rate) if video_path is not None else None
 
     task.start(world.time, arm.measured_js().position, float(arm.jaw.measured_js().position[0]))
     estimate: NeedleEstimate | None = None
@@ -392,9 +227,9 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
     try:
         while True:
             t = world.time
-            if not stilled and t >= a.wander_s:
-                world.grasper.hold_still()
-                stilled = True
+            if released_at is None:
+                assistant.update(t)
+            recorder.now = t
             frame = camera.latest()
             if frame is not None and frame.index != last_index:
                 last_index = frame.index
@@ -407,6 +242,12 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
                 else:
                     dp = dz = math.nan
                 est_log.append((frame.t, dp, dz, estimate.status.value, estimate.still))
+                if video is not None:
+                    plan_now = adapter.last
+                    T_ee_grasp = None if plan_now is None else inverse(T_rc_ee) @ plan_now.T_rc_grasp
+                    video.add(frame.left, frame.t, task.state.value, overlay_from_estimate(
+                        estimate, model, cal.rig.left, T_ee_grasp,
+                        (f"{controller_name.upper()} trial {index}",)))
                 if task.state is TaskState.CLOSE and grasp_frame is None:
                     grasp_frame = frame.left
             out = task.step(t, estimate)
@@ -443,6 +284,7 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
                 end_reason = f"trial time budget of {cfg.time_budget_s:g} s spent in state {state.value}"
                 break
             arm.servo_jp(out.q)
+            stream.append(out.q)
             arm.jaw.servo_jp(out.jaw)
             world.tick()
             n_ticks += 1
@@ -455,6 +297,7 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
         exc_text = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
         end_reason = f"exception: {type(exc).__name__}: {exc}"
 
+    video_info = video.close() if video is not None else None
     if released_at is not None and hold_result is None:
         hold_result = hold.result()
     held = bool(hold_result is not None and hold_result.held)
@@ -481,7 +324,7 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
         "task_time_s": task_time(transitions),
         "sim_time_s": t_end,
         "wall_time_s": time.perf_counter() - wall0,
-        "controller": cfg.controller,
+        "controller": controller_name,
         "tip_error_mm": None if grasp_tip_error is None else float(np.linalg.norm(grasp_tip_error) * 1e3),
         "tip_error_ws_mm": None if grasp_tip_error is None else (grasp_tip_error * 1e3).tolist(),
         "jaws_to_wire_mm_at_close": None if placement_closed is None else placement_closed.jaws_to_wire * 1e3,
@@ -502,6 +345,11 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
         "plan": None if plan is None else {
             "solver": plan.solver.value, "status": plan.status.value, "s": plan.params.s,
             "jaw_plane_angle_deg": math.degrees(plan.jaw_plane_angle), "solve_time_s": plan.solve_time},
+        "servo": servo_metrics(psm, recorder, stream, assistant.t_still,
+                               next((tr.t for tr in task.transitions if tr.target is TaskState.CLOSE), None)),
+        "needle_start_offset_mm": float(np.linalg.norm(T_start[:3, 3] - world.cfg.needle.T_world_needle[:3, 3]) * 1e3),
+        "video": None if video_info is None else {"file": video_info.path.name, "frames": video_info.frames,
+                                                  "frames_over_limit": video_info.frames_over_limit},
         "calibration": cal.report,
         "shortcuts": shortcuts(cfg),
         "error": exc_text,
@@ -579,7 +427,30 @@ def plot_trial(path: Path, record: dict[str, Any], arrays: dict[str, Any]) -> No
 # ------------------------------------------------------------------------------------------ run
 
 
-def summarise(records: list[dict[str, Any]], cfg: TrialConfig) -> dict[str, Any]:
+SERVO_KEYS = ("tracking_rms_mm", "settle_time_s", "limit_violations", "clamps", "fallbacks",
+              "peak_joint_speed_frac", "peak_joint_jerk_frac", "p99_joint_jerk_frac", "time_to_grasp_s")
+
+
+def servo_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ablation's servo figures over trials: mean and max of each per-trial metric, totals of the
+    counts, and the solve-time percentiles (median of the per-trial medians, max of the p99s) [ms]."""
+    blocks = [r["servo"] for r in records if isinstance(r.get("servo"), dict)]
+    out: dict[str, Any] = {}
+    for key in SERVO_KEYS:
+        v = [b[key] for b in blocks if b.get(key) is not None]
+        if key in ("limit_violations", "clamps", "fallbacks"):
+            out[key] = int(sum(v))
+        else:
+            out[key] = {"mean": float(np.mean(v)) if v else None, "max": float(np.max(v)) if v else None}
+    med = [b["solve_time_ms"]["median"] for b in blocks if b.get("solve_time_ms", {}).get("median") is not None]
+    p99 = [b["solve_time_ms"]["p99"] for b in blocks if b.get("solve_time_ms", {}).get("p99") is not None]
+    out["solve_time_ms"] = {"median": float(np.median(med)) if med else None,
+                            "p99": float(np.max(p99)) if p99 else None}
+    return out
+
+
+def outcome_summary(records: list[dict[str, Any]], controller: str) -> dict[str, Any]:
+    """The issue's summary block for one controller's trials."""
     n = len(records)
     counts = {o.value: sum(r["outcome"] == o.value for r in records) for o in GraspOutcome}
     tips = [r["tip_error_ws_mm"] for r in records if r.get("tip_error_ws_mm") is not None]
@@ -589,7 +460,8 @@ def summarise(records: list[dict[str, Any]], cfg: TrialConfig) -> dict[str, Any]
         v = [abs(e[k]) for e in tips]
         per_axis[name] = {"mean": float(np.mean(v)) if v else None, "max": float(np.max(v)) if v else None}
     tt = [r["task_time_s"] for r in records if r.get("task_time_s") is not None]
-    cal = records[0]["calibration"] if records else {}
+    frames = sum(r.get("estimation_error_tracking", {}).get("frames", 0) for r in records)
+    sim_time = sum(r.get("sim_time_s", 0.0) for r in records if r.get("estimation_error_tracking"))
     return {
         "n_trials": n,
         "n_success": counts["success"],
@@ -597,59 +469,127 @@ def summarise(records: list[dict[str, Any]], cfg: TrialConfig) -> dict[str, Any]
         "n_fail": counts["fail"],
         "n_held_elsewhere": counts["held_elsewhere"],
         "n_no_grasp": counts["no_grasp"],
+        "n_error": sum(r["outcome"] == "error" for r in records),
         "n_task_completed": sum(bool(r.get("task_completed")) for r in records),
         "success_rate": counts["success"] / n if n else None,
         "tip_error_mm": {**stats(tip_norm), "per_axis": per_axis},
         "task_time_s": {"mean": float(np.mean(tt)) if tt else None, "max": float(np.max(tt)) if tt else None},
-        "controller": cfg.controller,
-        "calibration": {k: v for k, v in cal.items() if isinstance(v, int | float | str)},
-        "shortcuts": shortcuts(cfg),
+        # Estimates per second of sim time: the camera's rate minus dropped frames (the paper tracked at 8 fps).
+        "tracking_fps": frames / sim_time if sim_time > 0 else None,
+        "wall_time_s": {"mean": float(np.mean([r.get("wall_time_s", 0.0) for r in records])) if n else None},
+        "controller": controller,
+        "servo": servo_summary(records),
     }
 
 
-def run(cfg: TrialConfig, out: Path, resume: bool) -> dict[str, Any]:
-    model = NeedleModel.from_yaml()
-    est_config = EstimationConfig.from_yaml()
-    # The simulator hands RGB images (sim_bridge.interfaces.StereoFrame); estimation.yaml assumes BGR.
-    est_config = dataclasses.replace(est_config, detector=dataclasses.replace(est_config.detector, colour_order="rgb"))
-    sim_cfg = sim_config_for(model, cfg.sim_config)
+def controllers_of(cfg: TrialConfig) -> tuple[str, ...]:
+    return ("mpc", "dls") if cfg.controller == "both" else (cfg.controller,)
+
+
+def summarise(records: list[dict[str, Any]], cfg: TrialConfig) -> dict[str, Any]:
+    """summary.json from the trial records alone (the `report` command rebuilds it the same way)."""
+    records = sorted(records, key=lambda r: (r["trial"], r.get("controller", "")))
+    names = controllers_of(cfg)
+    blocks = {c: outcome_summary([r for r in records if r.get("controller") == c], c) for c in names}
+    cal = next((r["calibration"] for r in records if isinstance(r.get("calibration"), dict)), {})
+    head = blocks[names[0]] if len(names) == 1 else {"n_trials": len(records), "controller": "both"}
+    summary: dict[str, Any] = {**head}
+    if len(names) > 1:
+        summary["controllers"] = blocks
+    summary["calibration"] = {k: v for k, v in cal.items() if isinstance(v, int | float | str)}
+    summary["shortcuts"] = shortcuts(cfg)
+    return summary
+
+
+# ------------------------------------------------------------------------------------------ workers
+
+
+@dataclass(frozen=True)
+class PickupWorkerSpec:
+    """What a worker process builds once (its own simulator) to run pick-up trials (picklable)."""
+
+    cfg: TrialConfig
+    cal: Calibration
+    out: Path
+
+    def build(self) -> PickupWorker:
+        return PickupWorker(self.cfg, self.cal, self.out)
+
+
+class PickupWorker:
+    """A simulator, grasp planner and estimator settings, reused trial after trial (reset each time)."""
+
+    def __init__(self, cfg: TrialConfig, cal: Calibration, out: Path, world: SimWorld | None = None) -> None:
+        self.cfg, self.cal, self.out = cfg, cal, out
+        self.model = NeedleModel.from_yaml()
+        est_config = EstimationConfig.from_yaml()
+        # The simulator hands RGB images (sim_bridge.interfaces.StereoFrame); estimation.yaml assumes BGR.
+        self.est_config = dataclasses.replace(
+            est_config, detector=dataclasses.replace(est_config.detector, colour_order="rgb"))
+        self._own_world = world is None
+        self.world = world if world is not None else SimWorld(sim_config_for(self.model, cfg.sim_config))
+        self.planner = GraspPlanner.from_config()
+
+    def run(self, key: tuple[int, str]) -> dict[str, Any]:
+        index, controller = key
+        suffix = "" if self.cfg.controller != "both" else f"_{controller}"
+        video = self.out / f"trial_{index:03d}{suffix}.gif" if index < self.cfg.video_trials else None
+        record, arrays = run_trial(self.world, self.cal, self.planner, self.model, self.est_config, self.cfg,
+                                   index, controller, video)
+        if self.cfg.picture:
+            plot_trial(self.out / f"trial_{index:03d}{suffix}.png", record, arrays)
+        return record
+
+    def close(self) -> None:
+        if self._own_world:
+            self.world.close()
+
+
+def base_record(key: tuple[int, str]) -> dict[str, Any]:
+    """The identifying fields of a trial's record (for a trial that raised before making its own)."""
+    return {"trial": key[0], "controller": key[1], "held": False, "task_completed": False}
+
+
+def record_key(record: dict[str, Any]) -> tuple[int, str]:
+    return int(record["trial"]), str(record.get("controller", ""))
+
+
+def _describe(record: dict[str, Any]) -> str:
+    return (f"trial {record['trial']} {record.get('controller', '')}: {record['outcome']}, "
+            f"state {record.get('final_state', 'n/a')}, task time {_fmt(record.get('task_time_s'))} s, "
+            f"tip error {_fmt(record.get('tip_error_mm'))} mm, wall {_fmt(record.get('wall_time_s'))} s"
+            f" ({str(record.get('end_reason', ''))[:70]})")
+
+
+def prepare_sim(cfg: TrialConfig) -> SimConfig:
+    """The sim config of `cfg`, checked against the estimator's needle and the servo's control rate."""
+    sim_cfg = sim_config_for(NeedleModel.from_yaml(), cfg.sim_config)
     if not math.isclose(cfg.servo.control_rate_hz, sim_cfg.physics.control_rate):
         raise ConfigError("servo.control_rate_hz", cfg.servo.control_rate_hz,
                           f"the simulator's control rate ({sim_cfg.physics.control_rate:g} Hz, {cfg.sim_config})")
-    log = TrialLog(out, resume)
+    return sim_cfg
+
+
+def run(cfg: TrialConfig, out: Path, options: RunOptions) -> dict[str, Any]:
+    sim_cfg = prepare_sim(cfg)
+    log = TrialLog(out, options.resume, key=record_key)
     write_json(out / CONFIG_FILE, as_dict(cfg))
-    todo = [i for i in range(cfg.trials) if i not in log.done]
-    if todo:
-        planner = GraspPlanner.from_config()
+    keys = [(i, c) for i in range(cfg.trials) for c in controllers_of(cfg) if (i, c) not in log.done]
+    progress = Progress(cfg.trials * len(controllers_of(cfg)), len(log.records), _describe)
+    if keys:
+        # Calibrate once, in this process; every worker uses the same calibration (as one would on the robot).
         with SimWorld(sim_cfg) as world:
             cal = calibrate(world, cfg.calibration, cfg.seed)
             print("calibration: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                               for k, v in cal.report.items()), flush=True)
-            for i in todo:
-                record, arrays = run_trial(world, cal, planner, model, est_config, cfg, i)
-                log.append(record)
-                if cfg.picture:
-                    plot_trial(out / f"trial_{i:03d}.png", record, arrays)
-                print(f"trial {i + 1:3d}/{cfg.trials}  {record['outcome']:14s} state {record['final_state']:8s} "
-                      f"task time {_fmt(record['task_time_s'])} s  tip error {_fmt(record['tip_error_mm'])} mm  "
-                      f"({record['end_reason']})  wall {record['wall_time_s']:.1f} s", flush=True)
+            spec = PickupWorkerSpec(cfg, cal, out)
+            local = PickupWorker(cfg, cal, out, world) if options.workers == 1 and options.backend == "local" else None
+            if local is None:
+                world.close()  # the workers build their own
+            execute(spec, keys, base_record, log, options, progress, local_worker=local)
     summary = summarise(log.records, cfg)
     write_json(out / SUMMARY_FILE, summary)
+    env = environment()
+    write_json(out / ENVIRONMENT_FILE, env)
+    write_report(out, summary, log.records, as_dict(cfg), load_paper_reference(), env)
     return printable(summary)
-
-
-def printable(summary: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """The summary for the command line's table: each nested block flattened to a dict of its numbers
-    (keys joined with dots), text and lists kept as they are."""
-    out: dict[str, Any] = {}
-    for key, value in summary.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            numbers = {k: v for k, v in value.items() if isinstance(v, int | float) and not isinstance(v, bool)}
-            if numbers:
-                out[name] = numbers
-            rest = {k: v for k, v in value.items() if k not in numbers}
-            out.update(printable(rest, f"{name}."))
-        else:
-            out[name] = value
-    return out

@@ -53,6 +53,12 @@ def so3_log(R: NDArray[np.float64]) -> NDArray[np.float64]:
     return pin.log3(np.ascontiguousarray(R, dtype=np.float64))
 
 
+def so3_exp(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation of rotation vector `w` (axis * angle [rad]); the inverse of `so3_log` (Pinocchio's
+    `exp3`)."""
+    return pin.exp3(np.ascontiguousarray(w, dtype=np.float64))
+
+
 def pose_error(T_target: NDArray[np.float64], T_current: NDArray[np.float64]) -> NDArray[np.float64]:
     """6-vector ``[p_target - p_current; log(R_target R_current^T)]`` [m, rad], in the common base frame.
 

@@ -79,8 +79,11 @@ class TaskConfig:
     jaw_settle_s: float = field(default=0.3, metadata={"range": (0.0, 10.0)})
     lift_m: float = field(default=0.010, metadata={"range": (0.0, 0.05)})  # the paper's 10 mm check lift
     lift_hold_s: float = field(default=1.0, metadata={"range": (0.0, 60.0)})
-    # The needle must rise with the tool within this [m]: ~3x the estimator's depth noise at 125 mm.
-    verify_tolerance_m: float = field(default=0.003, metadata={"range": (1e-4, 0.05)})
+    # The needle must rise with the tool within this [m]: half the 10 mm lift, the midpoint between a held
+    # needle (rises 10 mm: off by 0) and a dropped or left one (rises <= 0: off by >= 10 mm). 3 mm (3x the
+    # still estimate's depth noise) failed held grasps in the reality-gap runs: the pose fit changes when the
+    # jaws and the lift change which parts of the markers are seen (estimates off by 3-8 mm before vs after).
+    verify_tolerance_m: float = field(default=0.005, metadata={"range": (1e-4, 0.05)})
     replan_wait_s: float = field(default=0.5, metadata={"range": (0.0, 60.0)})  # after an unreachable plan
     follow_timeout_s: float = field(default=120.0, metadata={"range": (0.1, 3600.0)})
     motion_timeout_s: float = field(default=20.0, metadata={"range": (0.1, 3600.0)})  # each trajectory state

@@ -156,6 +156,7 @@ class CameraConfig:
     baseline: float  # [m] left to right optical centre, along the left camera's x
     T_world_left: Array  # optical frame of the left camera: z forward, x right, y down
     msaa_samples: int  # multisample anti-aliasing of the offscreen renderer (0 = off)
+    shadows: bool  # shadow and reflection passes of the renderer (off: ~1.4x faster on the CPU)
     light: LightConfig
     faults: CameraFaults
 
@@ -499,6 +500,7 @@ def _camera(n: _Node) -> CameraConfig:
         baseline=n.number("baseline", lo=0.0005, hi=0.05),
         T_world_left=T,
         msaa_samples=n.integer("msaa_samples", lo=0, hi=16),
+        shadows=n.boolean("shadows"),
         light=lc,
         faults=faults,
     )

@@ -20,7 +20,7 @@ VISIBLE_GEOM_GROUPS = (1, 1, 0, 0, 0, 0)
 
 class StereoRenderer:
     def __init__(self, model: mujoco.MjModel, width: int, height: int, cameras: tuple[str, str],
-                 msaa_samples: int = 4) -> None:
+                 msaa_samples: int = 4, shadows: bool = True) -> None:
         model.vis.quality.offsamples = msaa_samples
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
@@ -33,6 +33,9 @@ class StereoRenderer:
                 "shell, or import sim_bridge before mujoco: sim_bridge sets it when unset), and make sure an "
                 "EGL driver (e.g. Mesa's software EGL) is installed."
             ) from exc
+        if not shadows:  # the scene's flags persist across update_scene calls
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._cameras = cameras
         self._option = mujoco.MjvOption()
         self._option.geomgroup[:] = VISIBLE_GEOM_GROUPS

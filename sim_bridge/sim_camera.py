@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import deque
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -22,19 +23,49 @@ if TYPE_CHECKING:
     from sim_bridge.world import SimWorld
 
 
+def add_pixel_noise(image: NDArray[np.uint8], sigma: float, rng: np.random.Generator) -> NDArray[np.uint8]:
+    """`image` plus N(0, sigma^2) noise [intensity levels] per channel, rounded and saturated to [0, 255].
+
+    OpenCV's generator fills the noise 3x faster than numpy's at 640x480 (8 vs 20+ ms per image, the
+    biggest cost of a noisy trial); it is reseeded from `rng` for each image, so the noise stays a function
+    of the camera's fault seed and the episode.
+    """
+    if sigma <= 0.0:
+        return image
+    flat = image.reshape(image.shape[0], -1)  # one channel: cv2.randn's scalar sigma sets channel 0 only
+    noise = np.empty(flat.shape, np.float32)
+    cv2.setRNGSeed(int(rng.integers(2**31)))
+    cv2.randn(noise, 0.0, sigma)
+    return cv2.add(flat, noise, dtype=cv2.CV_8U).reshape(image.shape)
+
+
 class SimCamera:
     def __init__(self, world: SimWorld) -> None:
         cfg = world.cfg.camera
         self._w = world
         self._cfg = cfg
         self._renderer = StereoRenderer(world.env.sim.model._model, cfg.width, cfg.height, (LEFT_CAMERA, RIGHT_CAMERA),
-                                        cfg.msaa_samples)
+                                        cfg.msaa_samples, cfg.shadows)
         self._period = 1.0 / cfg.rate
         self._next_due = self._first_due(world.time)
-        self._rng = np.random.default_rng(cfg.faults.seed)
+        self._rng = self._fault_rng(world.episode_seed)
         self._pending: deque[StereoFrame] = deque()
         self._latest: StereoFrame | None = None
         self._index = 0
+        self._streaming = True
+
+    @property
+    def streaming(self) -> bool:
+        """Whether frames are produced at `rate` (a harness switch: the real endoscope always streams)."""
+        return self._streaming
+
+    def set_streaming(self, on: bool) -> None:
+        """Pause or resume the stream. Paused, no frame is rendered (steps where nobody looks at the images,
+        e.g. the touch registration, cost no render time); resumed, the next frame is the first due after now
+        and older pending frames are dropped."""
+        if on and not self._streaming:
+            self._reset()
+        self._streaming = on
 
     @property
     def rate(self) -> float:
@@ -63,6 +94,8 @@ class SimCamera:
     # ------------------------------------------------------------------------- per tick (SimWorld)
 
     def _after_step(self, t: float) -> None:
+        if not self._streaming:
+            return
         if t >= self._next_due - 1e-9:
             self._next_due += self._period * max(1.0, np.floor((t - self._next_due) / self._period + 1e-9) + 1.0)
             if self._rng.random() < self._cfg.faults.drop_probability:
@@ -81,13 +114,15 @@ class SimCamera:
         return self._period * (np.floor(t / self._period + 1e-9) + 1.0)
 
     def _noisy(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        sigma = self._cfg.faults.pixel_noise_sigma
-        if sigma <= 0.0:
-            return image
-        noisy = image.astype(np.float32) + self._rng.normal(0.0, sigma, size=image.shape).astype(np.float32)
-        return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        return add_pixel_noise(image, self._cfg.faults.pixel_noise_sigma, self._rng)
 
-    def _reset(self) -> None:
+    def _fault_rng(self, episode_seed: int | None) -> np.random.Generator:
+        seed = self._cfg.faults.seed
+        return np.random.default_rng(seed if episode_seed is None else [seed, episode_seed])
+
+    def _reset(self, episode_seed: int | None = None) -> None:
+        if episode_seed is not None:
+            self._rng = self._fault_rng(episode_seed)
         self._pending.clear()
         self._latest = None
         self._next_due = self._first_due(self._w.time)

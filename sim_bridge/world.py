@@ -71,6 +71,7 @@ class SimWorld:
         self.clock = SimClock(self)
         self.ground_truth = GroundTruth(self)
         self._camera: SimCamera | None = None
+        self.episode_seed: int | None = None  # see `reset`
         self._closed = False
         self._kinematics_tick = 0
 
@@ -137,15 +138,21 @@ class SimWorld:
             self._camera = SimCamera(self)
         return self._camera
 
-    def reset(self) -> None:
-        """Back to the initial state: arm at home, needle in the assistant's hand, time 0."""
+    def reset(self, episode_seed: int | None = None) -> None:
+        """Back to the initial state: arm at home, needle in the assistant's hand, time 0.
+
+        `episode_seed`, if given, reseeds the camera's fault generator from ``(faults.seed, episode_seed)``,
+        so an episode's noise, drops and latency do not depend on the episodes run before it in this world
+        (parallel and resumed runs then reproduce serial ones).
+        """
         self.env.reset()
+        self.episode_seed = episode_seed
         self.tick_index = 0
         self._kinematics_tick = 0
         self.grasper.reset()
         self.arm._reset()
         if self._camera is not None:
-            self._camera._reset()
+            self._camera._reset(episode_seed)
 
     def close(self) -> None:
         if self._closed:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.frames import inverse, pose_error, rot_x, rot_y, rot_z, so3_log, transform
+from planner.frames import inverse, pose_error, rot_x, rot_y, rot_z, so3_exp, so3_log, transform
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.5, 2.0, np.pi - 1e-4, np.pi - 1e-9, np.pi])
@@ -27,3 +27,16 @@ def test_elementary_rotations_and_inverse() -> None:
     T = transform(rot_x(0.3) @ rot_z(-1.1), np.array([0.01, -0.02, 0.1]))
     np.testing.assert_allclose(inverse(T) @ T, np.eye(4), atol=1e-15)
     np.testing.assert_allclose(pose_error(T, T), 0.0, atol=1e-15)
+
+
+def test_so3_exp_is_rodrigues_and_inverts_log() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        w = rng.normal(size=3)
+        w *= rng.uniform(0.01, 3.1) / np.linalg.norm(w)  # the log is the inverse for angles in (0, pi)
+        theta = float(np.linalg.norm(w))
+        k = w / theta
+        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        R = np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K  # Rodrigues' formula
+        assert np.allclose(so3_exp(w), R, atol=1e-12)
+        assert np.allclose(so3_log(so3_exp(w)), w, atol=1e-9)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -11,12 +12,12 @@ import numpy as np
 import pytest
 
 from estimation.needle import NeedleModel
+from experiments.calibration import reorder_board_corners
 from experiments.cli import JOBS, main
 from experiments.config import apply_overrides, build, read_yaml
+from experiments.stats import printable
 from experiments.trial import (
     TrialConfig,
-    printable,
-    reorder_board_corners,
     sim_config_for,
     sim_marker_fractions,
     state_durations,
@@ -96,10 +97,11 @@ def test_state_durations_add_up_to_the_trial() -> None:
 
 def test_summary_counts_classes_and_prints_flat() -> None:
     cfg = build(TrialConfig, read_yaml(TRIAL))
-    recs = [{"outcome": "success", "task_completed": True, "tip_error_ws_mm": [1.0, -2.0, 2.0],
-             "tip_error_mm": 3.0, "task_time_s": 4.0, "calibration": {"stereo_rms_px": 0.1}},
-            {"outcome": "miss", "task_completed": False, "tip_error_ws_mm": None, "tip_error_mm": None,
-             "task_time_s": None, "calibration": {}}]
+    recs = [{"trial": 0, "controller": "mpc", "outcome": "success", "task_completed": True,
+             "tip_error_ws_mm": [1.0, -2.0, 2.0], "tip_error_mm": 3.0, "task_time_s": 4.0,
+             "calibration": {"stereo_rms_px": 0.1}},
+            {"trial": 1, "controller": "mpc", "outcome": "miss", "task_completed": False, "tip_error_ws_mm": None,
+             "tip_error_mm": None, "task_time_s": None, "calibration": {}}]
     s = summarise(recs, cfg)
     assert (s["n_trials"], s["n_success"], s["n_miss"], s["n_fail"]) == (2, 1, 1, 0)
     assert s["success_rate"] == 0.5
@@ -109,6 +111,25 @@ def test_summary_counts_classes_and_prints_flat() -> None:
     for key, value in flat.items():
         if isinstance(value, dict):
             assert all(isinstance(v, int | float) for v in value.values()), key
+    json.dumps(s, allow_nan=False)
+
+
+def test_ablation_summary_has_one_block_per_controller_on_the_same_trials() -> None:
+    cfg = dataclasses.replace(build(TrialConfig, read_yaml(TRIAL)), controller="both")
+    servo = {"tracking_rms_mm": 1.0, "settle_time_s": 0.5, "limit_violations": 0, "clamps": 3, "fallbacks": 1,
+             "solve_time_ms": {"median": 0.4, "p99": 1.5}}
+    recs = [{"trial": i, "controller": c, "outcome": "success" if c == "mpc" or i == 0 else "fail",
+             "task_completed": True, "tip_error_ws_mm": None, "tip_error_mm": None, "task_time_s": 4.0 + i,
+             "servo": {**servo, "tracking_rms_mm": 1.0 + i}, "calibration": {}}
+            for i in range(3) for c in ("dls", "mpc")]
+    s = summarise(recs, cfg)
+    assert set(s["controllers"]) == {"mpc", "dls"}
+    mpc, dls = s["controllers"]["mpc"], s["controllers"]["dls"]
+    assert (mpc["n_trials"], mpc["n_success"], dls["n_success"], dls["n_fail"]) == (3, 3, 1, 2)
+    assert mpc["servo"]["tracking_rms_mm"] == {"mean": 2.0, "max": 3.0}
+    assert mpc["servo"]["clamps"] == 9
+    assert mpc["servo"]["solve_time_ms"] == {"median": 0.4, "p99": 1.5}
+    assert s["n_trials"] == 6
     json.dumps(s, allow_nan=False)
 
 

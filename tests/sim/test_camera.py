@@ -116,3 +116,24 @@ def test_camera_faults_drop_delay_and_noise():
         noisy = cam.capture_now(apply_faults=True)
         diff = noisy.left.astype(float) - clean.left.astype(float)
         assert 1.5 < diff.std() < 2.5  # sigma 2 intensity levels
+
+
+def test_pixel_noise_has_the_configured_statistics_and_is_seeded():
+    from sim_bridge.sim_camera import add_pixel_noise
+
+    image = np.full((240, 320, 3), 128, np.uint8)  # mid-grey: no saturation
+    sigma = 2.0
+    a = add_pixel_noise(image, sigma, np.random.default_rng(7)).astype(float) - 128.0
+    # Rounding to integers adds a uniform(-0.5, 0.5) error: variance sigma^2 + 1/12.
+    assert abs(a.std() - math.sqrt(sigma**2 + 1.0 / 12.0)) < 0.02
+    assert abs(a.mean()) < 0.02
+    for c in range(3):  # every channel gets the noise (not only the first)
+        assert abs(a[..., c].std() - a.std()) < 0.05
+    b = add_pixel_noise(image, sigma, np.random.default_rng(7)).astype(float) - 128.0
+    assert np.array_equal(a, b)
+    c = add_pixel_noise(image, sigma, np.random.default_rng(8)).astype(float) - 128.0
+    assert not np.array_equal(a, c)
+    assert add_pixel_noise(image, 0.0, np.random.default_rng(7)) is image
+    sat = add_pixel_noise(np.full((10, 10, 3), 255, np.uint8), 50.0, np.random.default_rng(1))
+    assert sat.dtype == np.uint8
+    assert sat.max() == 255

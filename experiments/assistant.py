@@ -1,0 +1,87 @@
+"""The scripted surgical assistant of a trial: presents the needle, moves it about, then holds it still.
+
+Per trial (seeded by ``(seed, trial)``): the assistant carries the needle from the scene's nominal pose to a
+random start pose within ``start_position_spread_m`` / ``start_angle_spread_rad`` (the paper's assistant
+never hands the needle over in the same place twice), moves it about that pose with a slow random wander
+for ``wander_s`` (the paper's "needle moved by the assistant"), then holds it still until the task's
+VERIFY state, when the harness makes it let go.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.frames import so3_exp, transform
+from sim_bridge.grasper import AssistantGrasper
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AssistantConfig:
+    # Time to carry the needle to this trial's start pose [s] (rest to rest); 0 = start at the nominal pose.
+    present_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
+    # Start pose offsets, uniform per ws axis in [-spread, spread] [m] (z: half of it, the depth the endoscope
+    # resolves worst), and a rotation of uniform angle in [0, spread] about a random axis [rad].
+    start_position_spread_m: float = field(default=0.0, metadata={"range": (0.0, 0.03)})
+    start_angle_spread_rad: float = field(default=0.0, metadata={"range": (0.0, 0.8)})
+    # Then it moves the needle about that pose (the paper's operator), then holds it still.
+    wander_s: float = field(default=2.0, metadata={"range": (0.0, 60.0)})
+    # 3 mm and 3 deg at up to 0.3 Hz: a slow hand, within the estimator's constant-velocity model.
+    wander_amplitude_m: float = field(default=0.003, metadata={"range": (0.0, 0.03)})
+    wander_angle_rad: float = field(default=0.05, metadata={"range": (0.0, 0.5)})
+    wander_max_frequency_hz: float = field(default=0.3, metadata={"range": (0.0, 5.0)})
+
+
+def start_pose(T_world_needle0: Array, R_world_ws: Array, cfg: AssistantConfig,
+               rng: np.random.Generator) -> Array:
+    """This trial's start pose of the needle in world [m]: the nominal pose offset along ws axes and
+    rotated about its own centre."""
+    s = cfg.start_position_spread_m
+    d_ws = rng.uniform(-1.0, 1.0, 3) * np.array([s, s, 0.5 * s])
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = rng.uniform(0.0, cfg.start_angle_spread_rad)
+    R = so3_exp(axis * angle) @ T_world_needle0[:3, :3]
+    return transform(R, T_world_needle0[:3, 3] + R_world_ws @ d_ws)
+
+
+class AssistantScript:
+    """Drives `grasper` through present -> wander -> still, by sim time; `t_still` is when it stopped [s]."""
+
+    def __init__(self, grasper: AssistantGrasper, cfg: AssistantConfig, T_world_needle_start: Array,
+                 wander_seed: int) -> None:
+        self._g = grasper
+        self._cfg = cfg
+        self._T_start = T_world_needle_start
+        self._seed = wander_seed
+        self._phase = "idle"
+        self.t_still: float | None = None
+
+    def start(self, t: float) -> None:
+        if self._cfg.present_s > 0.0:
+            self._g.move_needle_to(self._T_start, t, self._cfg.present_s)
+            self._phase = "present"
+        else:
+            self._begin_wander(t)
+        self._t_phase = t
+
+    def update(self, t: float) -> None:
+        if self._phase == "present" and t >= self._t_phase + self._cfg.present_s:
+            self._begin_wander(t)
+        elif self._phase == "wander" and t >= self._t_phase + self._cfg.wander_s:
+            self._g.hold_still()
+            self._phase, self.t_still = "still", t
+
+    def _begin_wander(self, t: float) -> None:
+        c = self._cfg
+        self._t_phase = t
+        if c.wander_s > 0.0:
+            self._g.wander(t, c.wander_amplitude_m, c.wander_angle_rad, c.wander_max_frequency_hz, self._seed)
+            self._phase = "wander"
+        else:
+            self._g.hold_still()
+            self._phase, self.t_still = "still", t
