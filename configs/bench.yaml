@@ -31,3 +31,11 @@ targets:
     unit: ms
     median_max: 16.7
     source: "issue 8: >= 60 Hz at 1280x1024"
+  control_step:
+    unit: ms
+    median_max: 1.0
+    source: "issue 5 / issue 8: the full closed-loop control step excluding image processing <= 1 ms median"
+  sim_step:
+    unit: ms
+    median_max: 0.2
+    source: "issue 8: a sim step without rendering >= 10x real time: period / 10, period = 1 / physics.control_rate = 2 ms (sim_default.yaml)"

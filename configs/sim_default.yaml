@@ -134,6 +134,8 @@ camera:
     pixel_noise_sigma: 0.0           # [intensity levels]
     drop_probability: 0.0
     latency: 0.0                     # [s]
+    marker_occlusion_probability: 0.0  # per marker and frame: something starts hiding it from both cameras ...
+    marker_occlusion_frames: 5       # ... for 5 frames (0.2 s at 25 Hz: a tool passing in front)
     seed: 0
 
 reality_gap:                         # off by default (zero gap): q_true = q_measured

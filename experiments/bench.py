@@ -3,19 +3,25 @@
 Each item is timed call by call (``perf_counter_ns``) after a warm-up, on inputs drawn from a seeded
 set so no call is a cache-friendly repeat. Where a machine-independent count exists (solver
 iterations) it is recorded beside the times. Nothing here asserts a timing: CI only checks the schema.
+
+The items live by concept: planner and servo steps and the grasp plan here; `bench_estimation`
+(perception, detection, triangulation, KF), `bench_control` (the task's control step, MPC vs DLS),
+`bench_simulator` (sim tick, stereo render), `bench_tracker` (ours vs OpenCV MIL), `bench_trial` (one
+whole trial, n = 1; a smoke run with ``--quick``). bench.json: ``items`` {name: {median, p99, n, unit,
+target, pass[, count]}}, ``comparisons`` (same inputs, side by side), ``paper`` (the paper's figures).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from experiments.bench_item import UNIT_SCALE, Item, time_item
 from experiments.environment import git_commit, machine_info, versions
 from experiments.results import write_json
 from planner.casadi_fk import fk_function
@@ -56,39 +62,6 @@ class BenchConfig:
     quick_repeats: int = field(default=100, metadata={"range": (10, 10_000_000)})
     warmup: int = field(default=200, metadata={"range": (0, 1_000_000)})
     targets: dict[str, Target] = field(default_factory=dict)
-
-
-_UNIT_SCALE = {"us": 1e6, "ms": 1e3, "s": 1.0}
-
-
-@dataclass
-class Item:
-    """One benchmark: `call(i)` runs the i-th input; `count(i)`, if given, returns its iteration count."""
-
-    name: str
-    what: str
-    call: Callable[[int], Any]
-    unit: str = "us"
-    count_name: str | None = None
-    counts: list[int] = field(default_factory=list)
-    max_n: int | None = None  # cap on timed calls for slow items (each call is a full solve)
-    warmup_n: int | None = None  # override of the warm-up count (0 for stateful sequences)
-
-
-def _time_item(item: Item, repeats: int, warmup: int) -> np.ndarray:
-    if item.max_n is not None:
-        repeats, warmup = min(repeats, item.max_n), min(warmup, max(item.max_n // 10, 1))
-    if item.warmup_n is not None:
-        warmup = item.warmup_n
-    for i in range(warmup):
-        item.call(i)
-    out = np.empty(repeats)
-    clock = time.perf_counter_ns
-    for i in range(repeats):
-        t0 = clock()
-        item.call(i)
-        out[i] = clock() - t0
-    return out * 1e-9 * _UNIT_SCALE[item.unit]
 
 
 def planner_items(psm: PSM, n_inputs: int, seed: int) -> list[Item]:
@@ -173,49 +146,6 @@ def servo_items(psm: PSM, n_inputs: int, seed: int) -> list[Item]:
     return [make("mpc", 10), make("mpc", 20), make("dls", 10)]
 
 
-def perception_items(seed: int, n_frames: int = 100) -> list[Item]:
-    """Stereo pair -> filtered needle estimate, frame by frame over a rendered 25 Hz sequence.
-
-    The sequence (synthetic renderer of `estimation.synthetic`, tissue background, 125 mm away): the
-    needle moves for 2 s, then rests for 2 s. Timed per frame from the first (full-image initialisation)
-    frame on, so the p99 includes initialisation and the still-pose batch fit; no warm-up.
-    """
-    import math
-
-    from estimation import frames
-    from estimation.camera import StereoRig
-    from estimation.config import EstimationConfig
-    from estimation.needle import NeedleModel
-    from estimation.pipeline import NeedlePipeline
-    from estimation.synthetic import render_stereo, tissue_background
-
-    rate_hz = 25.0  # the paper's stream; 100 frames = 4 s
-
-    def pose(t: float) -> np.ndarray:
-        s = min(t, 2.0)
-        c = np.array([0.006 * math.sin(math.pi * s), 0.004 * math.sin(2 * math.pi * s / 3.0), 0.125])
-        w = np.array([math.pi + 0.3 * math.sin(math.pi * s), 0.25 * math.sin(2 * math.pi * s / 3.0), 0.4 * s])
-        return frames.transform(frames.so3_exp(w), c)
-
-    items = []
-    for width, height in ((640, 480), (1280, 1024)):
-        rig = StereoRig.parallel(width, height, 800.0 * width / 640.0, 0.005)
-        model = NeedleModel.from_yaml()
-        config = EstimationConfig.from_yaml()
-        rng = np.random.default_rng(seed)
-        bg = (tissue_background(width, height, rng), tissue_background(width, height, rng))
-        seq = [render_stereo(rig, model, pose(k / rate_hz), bg, rng=rng) for k in range(n_frames)]
-        pipe = NeedlePipeline(rig, model, config)
-
-        def call(i: int, seq=seq, pipe=pipe) -> None:  # noqa: ANN001 - bound per resolution
-            left, right = seq[i % len(seq)]
-            pipe.process(left, right, i / rate_hz)
-
-        items.append(Item(f"perception_{width}x{height}", f"stereo pair -> filtered needle estimate, {width}x{height}",
-                          call, unit="ms", max_n=n_frames, warmup_n=0))
-    return items
-
-
 def grasp_items(seed: int, n_cases: int = 400) -> list[Item]:
     """One grasp plan per call, each on a new random needle with a reachable grasp, from home.
 
@@ -238,49 +168,116 @@ def grasp_items(seed: int, n_cases: int = 400) -> list[Item]:
     return [item]
 
 
+# Every item, in the order they are timed (targets are checked against this before anything is built).
+ITEM_NAMES = ("fk_numpy", "fk_casadi", "fk_pinocchio", "jacobian_numpy", "jacobian_pinocchio", "analytic_ik",
+              "dls_ik", "ruckig_7dof", "ruckig_path_3step", "mpc_step_n10", "mpc_step_n20", "dls_step",
+              "control_step", "grasp_plan", "perception_640x480", "perception_1280x1024",
+              "marker_detection_640x480", "triangulation_3pts", "kf_step", "sim_step", "stereo_render_640x480",
+              "whole_trial")
+PAPER_REFERENCE = Path(__file__).resolve().parent.parent / "configs" / "paper_reference.yaml"
+QUICK_FRAMES, FULL_FRAMES = 25, 100  # rendered 25 Hz frames: 1 s (--quick) or the 4 s sequence
+QUICK_RENDERS, FULL_RENDERS = 10, 50  # timed sim stereo renders (~0.1-0.3 s each on llvmpipe)
+QUICK_MIL_FRAMES = 6  # --quick: MIL's 6 boxes take ~0.3-0.8 s per frame on this machine
+QUICK_COMPARE_STEPS, FULL_COMPARE_STEPS = 300, 2500  # 500 Hz ticks of the MPC-vs-DLS comparison (0.6 s, 5 s)
+
+
+def _entry(cfg: BenchConfig, item: Item, samples: np.ndarray) -> dict[str, Any]:
+    entry: dict[str, Any] = {
+        "what": item.what,
+        "median": float(np.median(samples)),
+        "p99": float(np.percentile(samples, 99)),
+        "n": int(samples.size),
+        "unit": item.unit,
+        "target": None,
+        "pass": None,
+    }
+    target = cfg.targets.get(item.name)
+    if target is not None:
+        to_target = UNIT_SCALE[target.unit] / UNIT_SCALE[item.unit]
+        entry["target"] = target.as_json()
+        entry["pass"] = bool(entry["median"] * to_target <= target.median_max
+                             and entry["p99"] * to_target <= target.p99_max)
+    if item.count_name:
+        c = np.array(item.counts[-samples.size:])
+        ok = c[c >= 0]
+        entry["count"] = {"name": item.count_name, "median": float(np.median(ok)) if ok.size else None,
+                          "p99": float(np.percentile(ok, 99)) if ok.size else None,
+                          "max": int(c.max()), "failures": int((c < 0).sum())}
+    if item.extra is not None:
+        entry.update(item.extra(samples))
+    return entry
+
+
 def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
-    repeats = cfg.quick_repeats if quick else cfg.repeats
-    warmup = min(cfg.warmup, repeats) if quick else cfg.warmup
-    psm = PSM.default()
-    items = (planner_items(psm, n_inputs=max(repeats, 16), seed=cfg.seed) + servo_items(psm, repeats, cfg.seed)
-             + grasp_items(cfg.seed, 20 if quick else 400) + perception_items(cfg.seed, 25 if quick else 100))
-    unknown = sorted(set(cfg.targets) - {it.name for it in items})
+    from experiments.bench_control import control_step_item, controller_comparison
+    from experiments.bench_estimation import detection_item, kf_item, perception_items, triangulation_item
+    from experiments.bench_simulator import simulator_items
+    from experiments.bench_tracker import tracker_comparison
+    from experiments.bench_trial import whole_trial
+    from experiments.config import read_yaml
+
+    unknown = sorted(set(cfg.targets) - set(ITEM_NAMES))
     if unknown:
         from planner.errors import ConfigError
 
-        raise ConfigError(f"targets.{unknown[0]}", unknown[0], f"one of {sorted(it.name for it in items)}")
+        raise ConfigError(f"targets.{unknown[0]}", unknown[0], f"one of {sorted(ITEM_NAMES)}")
+    t_start = time.perf_counter()
+    repeats = cfg.quick_repeats if quick else cfg.repeats
+    warmup = min(cfg.warmup, repeats) if quick else cfg.warmup
+    n_frames = QUICK_FRAMES if quick else FULL_FRAMES
+    psm = PSM.default()
+    n_inputs = max(repeats, 16)
+    # Built group by group, just before they are timed (the simulator's world lives only for its items).
+    groups = [
+        lambda: planner_items(psm, n_inputs=n_inputs, seed=cfg.seed),
+        lambda: servo_items(psm, repeats, cfg.seed),
+        lambda: [control_step_item(psm, repeats)],
+        lambda: grasp_items(cfg.seed, 20 if quick else 400),
+        lambda: perception_items(cfg.seed, n_frames),
+        lambda: [detection_item(cfg.seed, n_frames), triangulation_item(cfg.seed, n_inputs),
+                 kf_item(cfg.seed, repeats)],
+        lambda: simulator_items(QUICK_RENDERS if quick else FULL_RENDERS),
+    ]
     results: dict[str, Any] = {}
-    for item in items:
-        item.counts.clear()
-        samples = _time_item(item, repeats, warmup)
-        entry: dict[str, Any] = {
-            "what": item.what,
-            "median": float(np.median(samples)),
-            "p99": float(np.percentile(samples, 99)),
-            "n": int(samples.size),
-            "unit": item.unit,
-            "target": None,
-            "pass": None,
-        }
-        target = cfg.targets.get(item.name)
-        if target is not None:
-            to_target = _UNIT_SCALE[target.unit] / _UNIT_SCALE[item.unit]
-            entry["target"] = target.as_json()
-            entry["pass"] = bool(entry["median"] * to_target <= target.median_max
-                                 and entry["p99"] * to_target <= target.p99_max)
-        if item.count_name:
-            c = np.array(item.counts[-samples.size:])
-            ok = c[c >= 0]
-            entry["count"] = {"name": item.count_name, "median": float(np.median(ok)) if ok.size else None,
-                              "p99": float(np.percentile(ok, 99)) if ok.size else None,
-                              "max": int(c.max()), "failures": int((c < 0).sum())}
-        results[item.name] = entry
-        print(_row(item.name, entry), flush=True)
-    report = {"items": results, "machine": machine_info(), "versions": versions(), "git_commit": git_commit(),
-              "quick": quick, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    for build_group in groups:
+        for item in build_group():
+            item.counts.clear()
+            try:
+                samples = time_item(item, repeats, warmup)
+            finally:
+                if item.finish is not None:
+                    item.finish()
+            results[item.name] = _entry(cfg, item, samples)
+            print(_row(item.name, results[item.name]), flush=True)
+    comparisons = {
+        "marker_tracker": tracker_comparison(cfg.seed, n_frames, QUICK_MIL_FRAMES if quick else n_frames),
+        "mpc_vs_dls": controller_comparison(psm, QUICK_COMPARE_STEPS if quick else FULL_COMPARE_STEPS),
+    }
+    print("\n".join(_comparison_lines(comparisons)), flush=True)
+    results["whole_trial"] = whole_trial(out, quick)
+    wt = results["whole_trial"]
+    print(f"{'whole_trial':20s} wall {wt['median']:.1f} s  sim {wt['sim_time_s']:.2f} s  real-time factor "
+          f"{wt['real_time_factor']:.2f}  n 1{'  (SMOKE RUN)' if quick else ''}", flush=True)
+    missing = set(ITEM_NAMES) ^ set(results)
+    if missing:
+        raise RuntimeError(f"bench items out of sync with ITEM_NAMES: {sorted(missing)}")
+    paper = read_yaml(PAPER_REFERENCE)
+    report = {"items": results, "comparisons": comparisons,
+              "paper": {"tracking_fps": paper["tracking_fps"], "task_time_s": paper["task_time_s"],
+                        "source": "configs/paper_reference.yaml (D'Ettorre et al., ISMR 2018, real dVRK)"},
+              "machine": machine_info(), "versions": versions(), "git_commit": git_commit(),
+              "opencv_threads": _cv2_threads(),  # small-window cv2 calls are slower with more threads
+              "quick": quick, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+              "bench_wall_time_s": time.perf_counter() - t_start}
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / BENCH_FILE, report)
     return report
+
+
+def _cv2_threads() -> int:
+    import cv2
+
+    return int(cv2.getNumThreads())
 
 
 def _row(name: str, e: dict[str, Any]) -> str:
@@ -313,14 +310,58 @@ def markdown_table(report: dict[str, Any]) -> str:
         extra = f" ({e['count']['name']}: median {e['count']['median']:g})" if "count" in e else ""
         lines.append(f"| `{name}` | {e['what']}{extra} | {e['median']:.2f} {e['unit']} | {e['p99']:.2f} {e['unit']} "
                      f"| {target} | {verdict} |")
-    perc = report["items"].get("perception_640x480")
-    if perc is not None:
-        hz = 1e3 / perc["median"] if perc["unit"] == "ms" else float("nan")
-        lines += ["", f"Beside the paper (real dVRK): its tracker ran at **8 fps** on a 25 fps stream; ours handles a "
-                  f"640x480 stereo pair in {perc['median']:.2f} ms median (**{hz:.0f} Hz**, one core). The paper's "
-                  f"task took **8 s**; ours took 3.8 s in the main job's one trial (`make demo`; statistics over 40 "
-                  f"trials are issue 7)."]
+    lines += _paper_lines(report)
+    lines += _comparison_lines(report.get("comparisons"))
     return "\n".join(lines)
+
+
+def _paper_lines(report: dict[str, Any]) -> list[str]:
+    """Our perception rate and whole-trial task time beside the paper's 8 fps and 8 s."""
+    paper = report.get("paper")
+    if paper is None:
+        from experiments.config import read_yaml
+
+        paper = read_yaml(PAPER_REFERENCE)
+    items = report["items"]
+    perc, trial = items.get("perception_640x480"), items.get("whole_trial")
+    ours_rate = "not measured"
+    if perc is not None:
+        ours_rate = (f"**{1.0 / (perc['median'] / UNIT_SCALE[perc['unit']]):.0f} Hz** (640x480 stereo pair -> "
+                     f"filtered pose, median {perc['median']:.2f} {perc['unit']}, one core)")
+    ours_task = "not measured"
+    if trial is not None:
+        task = trial.get("task_time_s")
+        smoke = " (SMOKE RUN: `--quick`, not a measurement)" if trial.get("smoke_run") else ""
+        ours_task = (f"**{task:.1f} s**" if isinstance(task, int | float) else "no task time (task not completed)")
+        ours_task += (f" in one trial ({trial.get('outcome')}), sim; the trial took {trial['median']:.1f} s wall for "
+                      f"{trial['sim_time_s']:.1f} s sim (real-time factor {trial['real_time_factor']:.2f}){smoke}")
+    return ["", "Beside the paper (D'Ettorre et al., real dVRK; `configs/paper_reference.yaml`):", "",
+            "| | paper | ours |", "|---|---|---|",
+            f"| needle tracking rate | **{paper['tracking_fps']:g} fps** (STRUCK, 25 fps stream) | {ours_rate} |",
+            f"| task time (end of following to grasp) | **{paper['task_time_s']:g} s** | {ours_task} |"]
+
+
+def _comparison_lines(c: dict[str, Any] | None) -> list[str]:
+    if c is None:
+        return []
+    out = ["", "Side by side on the same inputs (`comparisons` in bench.json):", ""]
+    mt = c["marker_tracker"]
+    for name, label in (("ours", "our marker tracker (pipeline, stereo pair)"), ("mil", "OpenCV TrackerMIL (6 boxes)")):
+        r = mt[name]
+        if not r.get("available", True):
+            out.append(f"- {label}: not available ({r['reason']})")
+            continue
+        err = r["centroid_error_px"]
+        err_text = ("no views found" if err is None
+                    else f"centroid error median {err['median']:.2f} px, p95 {err['p95']:.2f} px")
+        out.append(f"- {label}: {r['frame_ms']['median']:.2f} ms per frame median, {err_text}, "
+                   f"{r['lost_views']}/{r['views']} views lost")
+    for name in ("mpc", "dls"):
+        s, cl = c["mpc_vs_dls"]["same_states"][name], c["mpc_vs_dls"]["closed_loop"][name]
+        out.append(f"- {name.upper()} at 500 Hz: step {s['step_ms']['median']:.3f} ms median (p99 "
+                   f"{s['step_ms']['p99']:.3f} ms) on the same states; closed-loop tip error median "
+                   f"{cl['tip_error_mm']['median']:.2f} mm (max {cl['tip_error_mm']['max']:.2f} mm), same target path")
+    return out
 
 
 def update_readme(readme: Path, report: dict[str, Any]) -> None:

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments import bench, calibration_experiment, kinematics_dry_run, path_planning, report, trial
+from experiments import bench, calibration_experiment, kinematics_dry_run, path_planning, report, robustness, trial
 from experiments.config import apply_overrides, build, read_yaml
 from experiments.environment import environment
 from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_records, write_json
@@ -20,6 +20,7 @@ JOBS = {
     "pickup_trial": (trial.TrialConfig, trial.run),
     "calibration": (calibration_experiment.CalibrationExperimentConfig, calibration_experiment.run),
     "path_planning": (path_planning.PathPlanningConfig, path_planning.run),
+    "robustness": (robustness.RobustnessConfig, robustness.run),
 }
 
 

@@ -24,6 +24,7 @@ import dataclasses
 import math
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -195,7 +196,8 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
     recorder = ServoRecorder(make_controller(controller_name, cfg.servo, psm))  # type: ignore[arg-type]
     stream = CommandStream(world.period)
     adapter = GraspAdapter(planner, NeedleGeometry(model.radius, model.arc_span, model.end_angles[0]))
-    task = PickupTask(psm, recorder, adapter, cal.T_rc_ws, cal.T_ws_ee, cfg.task)  # type: ignore[arg-type]
+    task = PickupTask(psm, recorder, adapter, cal.T_rc_ws, cal.T_ws_ee, cfg.task,  # type: ignore[arg-type]
+                      marker_points_needle=model.marker_points)
     hold = HoldMonitor(gt)
     arm, camera = world.arm, world.camera
     jaw_length = world.params.jaw.length
@@ -321,6 +323,7 @@ def run_trial(world: SimWorld, cal: Calibration, planner: GraspPlanner, model: N
         # along z if it followed the lift.
         "true_needle_rise_ws_mm": None if true_rise is None else (true_rise * 1e3).tolist(),
         "end_reason": end_reason,
+        "verify_measure": task.verify_measure or None,
         "task_time_s": task_time(transitions),
         "sim_time_s": t_end,
         "wall_time_s": time.perf_counter() - wall0,
@@ -471,6 +474,8 @@ def outcome_summary(records: list[dict[str, Any]], controller: str) -> dict[str,
         "n_no_grasp": counts["no_grasp"],
         "n_error": sum(r["outcome"] == "error" for r in records),
         "n_task_completed": sum(bool(r.get("task_completed")) for r in records),
+        # Held by ground truth, yet the task's own (vision) check did not confirm it: false alarms of VERIFY.
+        "n_held_not_verified": sum(bool(r.get("held")) and not r.get("task_completed") for r in records),
         "success_rate": counts["success"] / n if n else None,
         "tip_error_mm": {**stats(tip_norm), "per_axis": per_axis},
         "task_time_s": {"mean": float(np.mean(tt)) if tt else None, "max": float(np.max(tt)) if tt else None},
@@ -509,17 +514,19 @@ class PickupWorkerSpec:
     """What a worker process builds once (its own simulator) to run pick-up trials (picklable)."""
 
     cfg: TrialConfig
+    sim_cfg: SimConfig
     cal: Calibration
     out: Path
 
     def build(self) -> PickupWorker:
-        return PickupWorker(self.cfg, self.cal, self.out)
+        return PickupWorker(self.cfg, self.sim_cfg, self.cal, self.out)
 
 
 class PickupWorker:
     """A simulator, grasp planner and estimator settings, reused trial after trial (reset each time)."""
 
-    def __init__(self, cfg: TrialConfig, cal: Calibration, out: Path, world: SimWorld | None = None) -> None:
+    def __init__(self, cfg: TrialConfig, sim_cfg: SimConfig, cal: Calibration, out: Path,
+                 world: SimWorld | None = None) -> None:
         self.cfg, self.cal, self.out = cfg, cal, out
         self.model = NeedleModel.from_yaml()
         est_config = EstimationConfig.from_yaml()
@@ -527,7 +534,7 @@ class PickupWorker:
         self.est_config = dataclasses.replace(
             est_config, detector=dataclasses.replace(est_config.detector, colour_order="rgb"))
         self._own_world = world is None
-        self.world = world if world is not None else SimWorld(sim_config_for(self.model, cfg.sim_config))
+        self.world = world if world is not None else SimWorld(sim_cfg)
         self.planner = GraspPlanner.from_config()
 
     def run(self, key: tuple[int, str]) -> dict[str, Any]:
@@ -571,7 +578,15 @@ def prepare_sim(cfg: TrialConfig) -> SimConfig:
 
 
 def run(cfg: TrialConfig, out: Path, options: RunOptions) -> dict[str, Any]:
-    sim_cfg = prepare_sim(cfg)
+    """The `pickup_trial` job: `cfg.trials` trials (per controller) in the simulator of `cfg.sim_config`."""
+    return run_on(cfg, prepare_sim(cfg), out, options)
+
+
+def run_on(cfg: TrialConfig, sim_cfg: SimConfig, out: Path, options: RunOptions,
+           perturb: Callable[[Calibration], Calibration] | None = None) -> dict[str, Any]:
+    """The trials of `cfg` in the simulator `sim_cfg` (checked with `prepare_sim`'s rules by the caller);
+    `perturb`, if given, alters the calibration the pipeline uses (the robustness sweep's calibration
+    error), never the simulator."""
     log = TrialLog(out, options.resume, key=record_key)
     write_json(out / CONFIG_FILE, as_dict(cfg))
     keys = [(i, c) for i in range(cfg.trials) for c in controllers_of(cfg) if (i, c) not in log.done]
@@ -580,10 +595,13 @@ def run(cfg: TrialConfig, out: Path, options: RunOptions) -> dict[str, Any]:
         # Calibrate once, in this process; every worker uses the same calibration (as one would on the robot).
         with SimWorld(sim_cfg) as world:
             cal = calibrate(world, cfg.calibration, cfg.seed)
+            if perturb is not None:
+                cal = perturb(cal)
             print("calibration: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                               for k, v in cal.report.items()), flush=True)
-            spec = PickupWorkerSpec(cfg, cal, out)
-            local = PickupWorker(cfg, cal, out, world) if options.workers == 1 and options.backend == "local" else None
+            spec = PickupWorkerSpec(cfg, sim_cfg, cal, out)
+            local = (PickupWorker(cfg, sim_cfg, cal, out, world)
+                     if options.workers == 1 and options.backend == "local" else None)
             if local is None:
                 world.close()  # the workers build their own
             execute(spec, keys, base_record, log, options, progress, local_worker=local)

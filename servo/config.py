@@ -81,16 +81,26 @@ class MPCConfig:
     workspace_margin_m: float = field(default=1e-4, metadata={"range": (0.0, 0.01)})
     cone_margin: float = field(default=1e-4, metadata={"range": (0.0, 0.1)})
     # OSQP: warm-started, so few iterations; check_termination every 5 (default 25 forces >= 25 iterations,
-    # stack.md). Tolerance 1e-4 on the scaled problem (velocities in rad/s): 1e-5 doubled the median
-    # iterations for no visible change in the closed loop.
-    eps_abs: float = field(default=1e-4, metadata={"range": (1e-12, 1.0)})
-    eps_rel: float = field(default=1e-4, metadata={"range": (1e-12, 1.0)})
+    # stack.md). The QP's rows are scaled (MPCProblem) so that the tolerance 1e-3 is 1e-3 of each joint's
+    # velocity limit (the filter's trim size) and 1e-5 m on the tip box. A velocity error of 1e-3 v_max
+    # held for one 1 ms period moves a joint <= 1e-5 rad, and it is not integrated (each solve restarts
+    # from the new setpoint and the measured tip error), so the closed loop still converges to < 1e-5 m.
+    # On the bench's closed loop (3 seeds x 3000 steps) 1e-4 took 35-50 iterations median and sent
+    # 0.2-2.7 % of the steps to the fallback; 1e-3 takes 5-10 and none.
+    eps_abs: float = field(default=1e-3, metadata={"range": (1e-12, 1.0)})
+    eps_rel: float = field(default=1e-3, metadata={"range": (1e-12, 1.0)})
     max_iter: int = field(default=400, metadata={"range": (1, 100_000)})
     cold_start_max_iter: int = field(default=4000, metadata={"range": (1, 1_000_000)})  # first solve after reset
     check_termination: int = field(default=5, metadata={"range": (1, 1000)})
-    # Polishing re-solves the active set exactly: ADMM alone meets constraints only to eps, comparable
-    # with the insertion's per-step acceleration band (0.2 m/s^2 * 1 ms), so the filter clamped it.
-    polishing: bool = True
+    # OSQP's Ruiz equilibration passes, redone on every matrix update. 0: the QP's rows and cost are
+    # already scaled by their physical sizes (MPCProblem), and on the bench's closed loop the default 10
+    # passes cost 0.05 ms a step and made ADMM slower (fallbacks 0.3-0.8 % of steps, none with 0).
+    scaling: int = field(default=0, metadata={"range": (0, 100)})
+    # Polishing re-solves the active set exactly. Off: the QP's rows are scaled so that eps is a share of
+    # each joint's velocity limit (the filter's trim size) and 1e-5 m on the tip box, so ADMM alone keeps
+    # the MPC's commands inside the limits; polishing cost ~0.1 ms a step (a second factorisation), the
+    # largest single item once warm-started ADMM needed ~5 iterations, for no fewer fallbacks.
+    polishing: bool = False
 
     def __post_init__(self) -> None:
         check_ranges(self, "mpc.")

@@ -7,6 +7,7 @@ to the DLS law for any step OSQP does not solve, and passes every command throug
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -24,6 +25,13 @@ from servo.safety import SafetyFilter
 from servo.types import CommandSource, ServoTarget
 
 OSQP_SOLVED = 1  # osqp.SolverStatus.OSQP_SOLVED; anything else (inaccurate, infeasible, ...) falls back
+# Sizes on which OSQP's tolerance acts for the cone [cos] and workspace [m] rows: eps 1e-3 of them is
+# 1e-5, a tenth of the default cone and workspace margins (1e-4), so an inexact solve stays inside.
+_CONE_SCALE = 0.01
+_WORKSPACE_SCALE_M = 0.01
+# Share of the acceleration limit the plan's steps after the first may use (see MPCProblem.__init__).
+_PLAN_ACCEL_SHARE = 0.9
+OSQP_INFTY = 1e30  # osqp.constant("OSQP_INFTY"): OSQP reads bounds at or beyond it as unbounded
 
 
 @dataclass(frozen=True)
@@ -55,9 +63,10 @@ class MPCProblem:
     """The sparse MPC QP, formulated in CasADi; evaluated per step from CasADi's symbolic kinematics.
 
     Variables ``x = [z_1 .. z_N, u_0 .. u_{N-1}]`` (12N): scaled joint displacements ``z_k = dq_k / dt_p``
-    from the setpoint q_0 and joint velocities held for step k, with ``dq_{k+1} = dq_k + h_k u_k`` as
-    equality rows. The first step lasts one control period (the command that is applied before the next
-    solve), the others ``dt_p`` ("move blocking"), so 10 steps look ~0.2 s ahead at 1 kHz.
+    from the setpoint q_0 and the joint velocities u_k of step k, with ``dq_1 = h_0 u_0`` and the
+    trapezoid ``dq_{k+1} = dq_k + h_k (u_{k-1} + u_k) / 2`` as equality rows. The first step lasts one
+    control period (the command that is applied before the next solve), the others ``dt_p`` ("move
+    blocking"), so 10 steps look ~0.2 s ahead at 1 kHz.
 
     Cost, in integral form (each term times its step length, so weights do not depend on h):
       ``h_k (w_p |Jp u_k - v*_k|^2 + w_R |Jw u_k - w*_k|^2 + w_v |u_k|^2) + w_a |u_k - u_{k-1}|^2 / h_k``
@@ -67,10 +76,13 @@ class MPCProblem:
     handling, not tuning. (Tracking positions instead made the receding horizon overshoot, since the
     horizon is shorter than the braking time.)
 
-    Rows: velocity box, acceleration ``|u_k - u_{k-1}| <= a h_k`` (``u_{-1}`` = setpoint velocity), joint
-    limits on ``q_0 + dq_k`` (insertion >= RCM rule), the linearised RCM cone ``cos q1 cos q2 >= cos(half
-    angle)`` and the linearised tip box. Jp, Jw (symbolic Jacobians of the CasADi FK) and the cone gradient
-    are taken at the setpoint.
+    Rows: velocity box (terminal rest), acceleration ``|u_k - u_{k-1}| <= a h_k`` (``u_{-1}`` = setpoint
+    velocity), joint limits on ``q_0 + dq_k`` (insertion >= RCM rule), the linearised RCM cone
+    ``cos q1 cos q2 >= cos(half angle)`` and the linearised tip box, each row scaled so that OSQP's
+    tolerance means the same in every row. Jp, Jw (symbolic Jacobians of the CasADi FK) and the cone
+    gradient are taken at the setpoint. The position-type rows are relaxed, only as far as needed, to
+    contain the plan that brakes every joint at its limit, so the QP is feasible for every state the
+    safety filter can produce.
 
     The QP's nonzeros are affine in the kinematic blocks (M = w_p Jp^T Jp + w_R Jw^T Jw, Jp, the cone
     gradient, and ``lin = w_p Jp^T r_0 - w_R Jw^T e_R0``), so CasADi derives those affine maps once; a step
@@ -139,16 +151,34 @@ class MPCProblem:
 
         I_nN = ca.sparsify(ca.DM(np.eye(n * N)))
         diff = ca.sparsify(ca.DM(np.kron(D, I_n)))  # block rows x_k - x_{k-1}
-        step = ca.sparsify(ca.DM(np.kron(np.diag(h / dt_p), I_n)))
+        # Displacement over step k: h_k u_0 for the first (the command, held for one period), then the
+        # trapezoid h_k (u_{k-1} + u_k) / 2: between two blocks the executed velocity ramps at the
+        # acceleration limit, it does not jump. (Holding u_k for dt_p underestimated a braking distance by
+        # ~v dt_p / 2, 0.36 mm at the insertion's 0.036 m/s: more than the margins, and the filter cut
+        # the command at the workspace boundary.)
+        self._trapezoid = trap = np.diag(np.concatenate(([h[0]], 0.5 * h[1:]))) + np.diag(0.5 * h[1:], k=-1)
+        step = ca.sparsify(ca.DM(np.kron(trap / dt_p, I_n)))
         rows = [
-            ca.horzcat(diff, -step),  # dynamics: z_k - z_{k-1} - (h_{k-1} / dt_p) u_{k-1} = 0
+            ca.horzcat(diff, -step),  # dynamics: z_k - z_{k-1} = displacement over step k-1 / dt_p
             ca.horzcat(Z(n * N, n * N), I_nN),  # velocity box
-            ca.horzcat(Z(n * N, n * N), diff),  # acceleration: u_k - u_{k-1} within a h_k
+            ca.horzcat(Z(n * N, n * N), diff),  # acceleration: u_k - u_{k-1} within a h_k (times a share)
             ca.horzcat(dt_p * I_nN, Z(n * N, n * N)),  # joint positions: q_0 + dt_p z_k
             ca.horzcat(ca.diagcat(*[dt_p * G] * N), Z(N, n * N)),  # RCM cone (linearised)
             ca.horzcat(ca.diagcat(*[dt_p * Jp] * N), Z(3 * N, n * N)),  # tip workspace (linearised)
         ]
-        A = ca.vertcat(*rows)
+        # Row scaling: OSQP stops when every row is met to eps_abs (+ eps_rel) in the row's own units, so
+        # each row is divided by the size on which that tolerance should act: velocity-type rows (dynamics,
+        # velocity, acceleration) by the joint's velocity limit, so eps = 1e-3 is the safety filter's trim
+        # size (TRIM_FRACTION); joint-position rows by v_max T (T the horizon); cone and workspace rows by
+        # `_CONE_SCALE` and `_WORKSPACE_SCALE_M`. Unscaled, eps 1e-3 allowed 1e-3 m/s on the insertion's
+        # 2e-4 m/s acceleration band and 1 mm on the tip box, and the filter had to cut the command.
+        v_max = safety.v_max
+        r_vel = np.tile(1.0 / v_max, N)
+        # (v_max T rather than v_max dt_p keeps |A x| <= ~1, so eps_rel does not loosen every row.)
+        T = float(np.sum(h))
+        r = np.concatenate((r_vel, r_vel, r_vel, r_vel / T, np.full(N, 1.0 / _CONE_SCALE),
+                            np.full(3 * N, 1.0 / _WORKSPACE_SCALE_M)))
+        A = ca.mtimes(ca.sparsify(ca.DM(sp.diags(r).toarray())), ca.vertcat(*rows))
 
         self.P_sparsity, self.A_sparsity = P.sparsity(), A.sparsity()
         self.n_vars, self.n_rows = 2 * n * N, A.shape[0]
@@ -158,28 +188,57 @@ class MPCProblem:
         self._Jp_nz = np.array(Jp.sparsity().find())  # column-major positions of Jp's structural nonzeros
         self._G_nz = np.array(G.sparsity().find())
 
-        a_step = np.kron(h, psm.max_acceleration)
+        # Acceleration bands: the command (step 0) may use the full limit; the later steps plan with
+        # `_PLAN_ACCEL_SHARE` of it, so that the next solve, whose 20 ms blocks start 1 ms later, can always
+        # brake at least as hard as this plan did. At the full limit each re-plan of a braking approach lost
+        # ~a dt dt_p / 2 = 2 um of stopping distance, and riding a workspace edge reached it in ~170 steps.
+        a_share = np.full(N, _PLAN_ACCEL_SHARE)
+        a_share[0] = 1.0
+        a_step = np.kron(h * a_share, psm.max_acceleration)
         # Terminal rest: the last velocity of the plan is 0 (+-0), so every plan can stop inside the
         # (linearised) limits within the horizon; this gives recursive feasibility, at the price of speeds
         # no higher than a * horizon. Without it the insertion reached 0.1 m/s 14 mm from the workspace
         # edge, where braking takes 25 mm: the QP became infeasible and the filter had to stop it.
-        self._v_hi = np.tile(safety.v_max, N)
+        v_hi = np.tile(safety.v_max, N)
+        self._terminal_rest = cfg.terminal_rest
         if cfg.terminal_rest:
-            self._v_hi[-n:] = 0.0
-        inf = np.full(N, np.inf)
-        self._N = N
-        self._a_step = a_step
+            v_hi[-n:] = 0.0
+        # Rest is only reachable if the setpoint velocity can be braked to 0 within the horizon: after a
+        # DLS fallback the insertion can be faster than a * T = 0.036 m/s, and the QP was then infeasible
+        # for ~150 steps in a row, each running OSQP to max_iter. Above that speed the terminal bound is
+        # relaxed to |u_prev| - a (T - h_0 / 2): the plan must then slow down by at least a h_0 / 2 in the
+        # first step (a band of a h_0 / 2 stays open for ADMM), so the speed falls until rest is reachable
+        # again and can never ratchet up. Below it the bound is 0, as before.
+        self._brake_reach = psm.max_acceleration * (float(np.sum(h * a_share)) - 0.5 * h[0])
+        self._v_max = safety.v_max
+        # The braking plan (every joint decelerating at its limit from the setpoint velocity) satisfies the
+        # velocity, acceleration and (relaxed) terminal rows; its velocity at step k has magnitude
+        # max(|u_prev| - (a-band_0 + .. + a-band_k), 0), and its displacements follow the trapezoid rows.
+        self._brake_drop = np.cumsum(h * a_share)[:, None] * psm.max_acceleration[None, :]  # (N, n)
         self._lower, self._upper = safety.lower, safety.upper
         # Constraint tightening: the linearised cone and workspace rows sit inside the hard limits, so the
-        # plan's second-order linearisation error never reaches them (the filter would then cut it). The
-        # margin ramps from 0 at the first step to its full size at the last, so that a state already on
-        # the hard boundary (after a fallback) has time to move inside and the QP stays feasible.
-        ramp = np.arange(N) / max(N - 1, 1)
-        self._cos_cone = safety.cos_cone + cfg.cone_margin * ramp
-        ws_margin = np.repeat(cfg.workspace_margin_m * ramp, 3)
-        self._ws_lower = np.tile(safety.ws_lower, N) + ws_margin
-        self._ws_upper = np.tile(safety.ws_upper, N) - ws_margin
-        self._inf = inf
+        # plan's linearisation and move-blocking errors never reach them (the filter would then cut it).
+        # The full margin applies from the first step (it used to ramp from 0 so that a state on the hard
+        # boundary kept the QP feasible; the braking-plan relaxation in `evaluate` now does that).
+        self._cos_cone = np.full(N, safety.cos_cone + cfg.cone_margin)
+        self._ws_lower = safety.ws_lower + cfg.workspace_margin_m  # (3,), for every step
+        self._ws_upper = safety.ws_upper - cfg.workspace_margin_m
+
+        # Bounds, preallocated; the row blocks in A's order. Constant parts are written once.
+        nN = n * N
+        self._lo, self._hi = np.zeros(self.n_rows), np.zeros(self.n_rows)
+        self._lo[nN:2 * nN], self._hi[nN:2 * nN] = -v_hi * r_vel, v_hi * r_vel
+        self._lo[2 * nN:3 * nN], self._hi[2 * nN:3 * nN] = -a_step * r_vel, a_step * r_vel
+        self._hi[4 * nN:4 * nN + N] = OSQP_INFTY  # cone rows: lower bound only
+        blk = (slice(nN, 2 * nN), slice(2 * nN, 3 * nN), slice(3 * nN, 4 * nN), slice(4 * nN, 4 * nN + N),
+               slice(4 * nN + N, 4 * nN + 4 * N))
+        self._lo_v, self._lo_a, self._lo_q, self._lo_c, self._lo_w = (self._lo[s] for s in blk)
+        self._hi_v, self._hi_a, self._hi_q, _, self._hi_w = (self._hi[s] for s in blk)
+        self._a_first = psm.max_acceleration * dt  # the first step's band, |u_0 - u_prev| <= a h_0
+        self._r_vel = 1.0 / v_max  # row scales of one step's velocity-type rows
+        self._r_q = (1.0 / (v_max * T))[None, :]  # (1, n) joint-position rows
+        self._theta_A = np.zeros(self._A_map.K.shape[1])
+        self._theta_g = np.zeros(2 * n)
 
     def csc(self, sparsity: ca.Sparsity, nz: NDArray[np.float64]) -> sp.csc_matrix:
         """A scipy CSC matrix with CasADi's (column-compressed) sparsity pattern and these nonzeros."""
@@ -187,38 +246,64 @@ class MPCProblem:
 
     def evaluate(self, q0: NDArray[np.float64], u_prev: NDArray[np.float64], target: ServoTarget,
                  R0: NDArray[np.float64] | None) -> tuple[NDArray[np.float64], ...]:
-        """Nonzeros of P and A, the gradient g and the bounds l, u for this setpoint and target."""
+        """Nonzeros of P and A, the gradient g and the bounds l, u for this setpoint and target.
+
+        The bound arrays are views of buffers reused by the next call (OSQP copies them on update).
+        """
         self._kin_in[:] = q0
         self._kin_eval()
         out = self._kin_out
-        n = q0.size
-        p0 = out[:3].copy()
+        n, N = self.n, self.N
+        p0 = out[:3]
         J = out[3:3 + 6 * n].reshape(n, 6).T  # column-major vec(J) back to (6, n)
-        Jp, Jw = J[:3], J[3:]
-        shaft_cos = float(out[3 + 6 * n])
+        Jp = J[:3]
+        shaft_cos = out[3 + 6 * n]
         grad = out[4 + 6 * n:]
         if target.R_rc is None or R0 is None:
-            w_R, e_R0 = 0.0, np.zeros(3)
+            M = self.w_position * (Jp.T @ Jp)
+            lin = self.w_position * (Jp.T @ (p0 - target.p_rc))
         else:
-            w_R, e_R0 = self.w_orientation, so3_log(target.R_rc @ R0.T)
-        M = self.w_position * (Jp.T @ Jp) + w_R * (Jw.T @ Jw)
-        lin = self.w_position * (Jp.T @ (p0 - target.p_rc)) - w_R * (Jw.T @ e_R0)
+            Jw, e_R0 = J[3:], so3_log(target.R_rc @ R0.T)
+            M = self.w_position * (Jp.T @ Jp) + self.w_orientation * (Jw.T @ Jw)
+            lin = self.w_position * (Jp.T @ (p0 - target.p_rc)) - self.w_orientation * (Jw.T @ e_R0)
         P_nz = self._P_map(M.ravel(order="F"))
-        A_nz = self._A_map(np.concatenate((Jp.ravel(order="F")[self._Jp_nz], grad[self._G_nz])))
-        g = self._g_map(np.concatenate((lin, u_prev)))
-        N = self._N
-        zeros = np.zeros(q0.size * N)
-        first = np.concatenate((u_prev, np.zeros(q0.size * (N - 1))))
-        lo = np.concatenate((zeros, -self._v_hi, first - self._a_step, np.tile(self._lower - q0, N),
-                             self._cos_cone - shaft_cos, self._ws_lower - np.tile(p0, N)))
-        hi = np.concatenate((zeros, self._v_hi, first + self._a_step, np.tile(self._upper - q0, N),
-                             self._inf, self._ws_upper - np.tile(p0, N)))
-        return P_nz, g, A_nz, lo, hi
+        theta = self._theta_A
+        n_jp = self._Jp_nz.size
+        theta[:n_jp] = Jp.ravel(order="F")[self._Jp_nz]
+        theta[n_jp:] = grad[self._G_nz]
+        A_nz = self._A_map(theta)
+        self._theta_g[:n] = lin
+        self._theta_g[n:] = u_prev
+        g = self._g_map(self._theta_g)
+
+        # Displacements of the braking plan (N, n): the position rows are relaxed to contain it, so the QP
+        # is feasible by construction. The relaxation is zero unless the setpoint is already at a
+        # (linearised) boundary moving outward, where it was infeasible (~7 % of the bench's steps, each
+        # a max_iter solve and a fallback); the safety filter keeps the hard limits in every case.
+        speed = np.maximum(np.abs(u_prev) - self._brake_drop, 0.0)
+        dq_b = np.cumsum(self._trapezoid @ np.copysign(speed, u_prev), axis=0)
+        r_v = self._r_vel
+        if self._terminal_rest:
+            self._hi_v[-n:] = np.minimum(np.maximum(np.abs(u_prev) - self._brake_reach, 0.0), self._v_max) * r_v
+            self._lo_v[-n:] = -self._hi_v[-n:]
+        self._lo_a[:n] = (u_prev - self._a_first) * r_v
+        self._hi_a[:n] = (u_prev + self._a_first) * r_v
+        np.multiply(np.minimum(self._lower - q0, dq_b), self._r_q, out=self._lo_q.reshape(N, n))
+        np.multiply(np.maximum(self._upper - q0, dq_b), self._r_q, out=self._hi_q.reshape(N, n))
+        np.minimum(self._cos_cone - shaft_cos, dq_b @ grad, out=self._lo_c)
+        self._lo_c *= 1.0 / _CONE_SCALE
+        tip_b = dq_b @ Jp.T  # (N, 3) linearised tip displacement of the braking plan
+        lo_w, hi_w = self._lo_w.reshape(N, 3), self._hi_w.reshape(N, 3)
+        np.minimum(self._ws_lower - p0, tip_b, out=lo_w)
+        np.maximum(self._ws_upper - p0, tip_b, out=hi_w)
+        lo_w *= 1.0 / _WORKSPACE_SCALE_M
+        hi_w *= 1.0 / _WORKSPACE_SCALE_M
+        return P_nz, g, A_nz, self._lo, self._hi
 
     def qp(self, q0: NDArray[np.float64], u_prev: NDArray[np.float64], target: ServoTarget,
            R0: NDArray[np.float64] | None) -> QPData:
         P_nz, g, A_nz, lo, hi = self.evaluate(q0, u_prev, target, R0)
-        return QPData(self.csc(self.P_sparsity, P_nz), g, self.csc(self.A_sparsity, A_nz), lo, hi)
+        return QPData(self.csc(self.P_sparsity, P_nz), g, self.csc(self.A_sparsity, A_nz), lo.copy(), hi.copy())
 
     def first_velocity(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """u_0 from a solution vector."""
@@ -234,15 +319,18 @@ class MPCController(Controller):
         self.problem = MPCProblem(psm, cfg, self.safety, self.dt)
         self.fallback = DLSLaw(psm, config.dls, self.safety.v_max)
         self._solver: osqp.OSQP | None = None
+        # The compiled solver behind the `osqp.OSQP` wrapper: its update/solve calls skip the wrapper's
+        # per-call copies, bound clipping and info namespace (~15 us a step); osqp is pinned (1.1.3).
+        self._ext: Any = None  # osqp.ext_builtin.OSQPSolver, once set up
         self._settings = dict(verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter,
                               check_termination=cfg.check_termination, polishing=cfg.polishing,
-                              warm_starting=True)
+                              scaling=cfg.scaling, warm_starting=True)
         self._cold = True
 
     def _on_reset(self) -> None:
         self._cold = True
         if self._solver is not None:  # a new start: do not warm-start from the previous run's plan
-            self._solver.warm_start(x=np.zeros(self.problem.n_vars))
+            self._solver.warm_start(x=np.zeros(self.problem.n_vars), y=np.zeros(self.problem.n_rows))
 
     def _rotation(self, q: NDArray[np.float64], target: ServoTarget) -> NDArray[np.float64] | None:
         return None if target.R_rc is None else self.safety.tip_pose_rotation(q)
@@ -253,17 +341,20 @@ class MPCController(Controller):
             self._solver = osqp.OSQP()
             self._solver.setup(self.problem.csc(self.problem.P_sparsity, P_nz), g,
                                self.problem.csc(self.problem.A_sparsity, A_nz), lo, hi, **self._settings)
-        else:
-            self._solver.update(Px=P_nz, Ax=A_nz, q=g, l=lo, u=hi)
+            self._ext = self._solver._solver
+        else:  # in place: the sparsity never changes (bounds are within +-OSQP_INFTY, see MPCProblem)
+            self._ext.update_data_vec(q=g, l=lo, u=hi)
+            self._ext.update_data_mat(P_x=P_nz, P_i=None, A_x=A_nz, A_i=None)
         # The first solve after a reset has no warm start: allow it more ADMM iterations.
         if self._cold:
             self._solver.update_settings(max_iter=self.config.mpc.cold_start_max_iter)
-        res = self._solver.solve(raise_error=False)  # the status is checked below; failures fall back
+        self._ext.solve()  # the status is checked below; failures fall back
         if self._cold:
             self._solver.update_settings(max_iter=self.config.mpc.max_iter)
             self._cold = False
-        if res.info.status_val == OSQP_SOLVED and np.isfinite(res.x).all():
-            return Proposal(self.problem.first_velocity(res.x).copy(), CommandSource.MPC, res.info.status,
-                            res.info.iter)
-        return Proposal(self.fallback.velocity(q, target), CommandSource.DLS_FALLBACK, res.info.status,
-                        res.info.iter)
+        info = self._ext.info
+        if info.status_val == OSQP_SOLVED:
+            u0 = self.problem.first_velocity(self._ext.solution.x)
+            if np.isfinite(u0).all():
+                return Proposal(u0.copy(), CommandSource.MPC, info.status, info.iter)
+        return Proposal(self.fallback.velocity(q, target), CommandSource.DLS_FALLBACK, info.status, info.iter)

@@ -44,6 +44,7 @@ class SafetyFilter:
         self.upper = psm.upper.copy()
         self.v_max = psm.max_velocity * safety.velocity_scale
         self.a_max = psm.max_acceleration.copy()
+        self._a_max2 = np.concatenate((self.a_max, self.a_max))  # for both directions at once
         self.cos_cone = math.cos(safety.cone_half_angle_rad)
         self.ws_lower = np.array(safety.workspace_lower_rc)
         self.ws_upper = np.array(safety.workspace_upper_rc)
@@ -71,13 +72,13 @@ class SafetyFilter:
 
     def violation(self, q: NDArray[np.float64]) -> str | None:
         """The first rule that joint vector `q` breaks ('joint:<name>', 'rcm_cone', 'workspace'), or None."""
-        for i in range(q.size):
-            if not self.lower[i] <= q[i] <= self.upper[i]:
-                return f"joint:{self._names[i]}"
+        outside = (q < self.lower) | (q > self.upper) | np.isnan(q)  # one vector test (hot path)
+        if outside.any():
+            return f"joint:{self._names[int(np.argmax(outside))]}"
         if self.shaft_cos(q) < self.cos_cone:
             return "rcm_cone"
         p = self.tip_rc(q)
-        if not (np.all(p >= self.ws_lower) and np.all(p <= self.ws_upper)):
+        if ((p < self.ws_lower) | (p > self.ws_upper)).any():
             return "workspace"
         return None
 
@@ -106,8 +107,11 @@ class SafetyFilter:
     # --------------------------------------------------------------------------------------- filter
 
     def _braking_bound(self, distance: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Largest v >= 0 with v dt + v^2 / (2 a) <= distance: it can still stop before the limit."""
-        a, dt = self.a_max, self.dt
+        """Largest v >= 0 with v dt + v^2 / (2 a) <= distance: it can still stop before the limit.
+
+        `distance` stacks the distances to the upper limits, then to the lower ones (2n): one call a step.
+        """
+        a, dt = self._a_max2, self.dt
         return a * (np.sqrt(dt * dt + 2.0 * np.maximum(distance, 0.0) / a) - dt)
 
     def apply(self, q_prev: NDArray[np.float64], qd_prev: NDArray[np.float64],
@@ -120,8 +124,10 @@ class SafetyFilter:
             events.append("nonfinite_proposal")
             v = np.zeros_like(qd_prev)  # brake: the acceleration clamp below decelerates toward 0
 
-        hard_hi = np.minimum(self.v_max, self._braking_bound(self.upper - q_prev))
-        hard_lo = np.maximum(-self.v_max, -self._braking_bound(q_prev - self.lower))
+        brake = self._braking_bound(np.concatenate((self.upper - q_prev, q_prev - self.lower)))
+        n = q_prev.size
+        hard_hi = np.minimum(self.v_max, brake[:n])
+        hard_lo = np.maximum(-self.v_max, -brake[n:])
         hi = np.minimum(hard_hi, qd_prev + self.a_max * dt)
         lo = np.maximum(hard_lo, qd_prev - self.a_max * dt)
         conflict = lo > hi

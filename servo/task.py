@@ -8,8 +8,9 @@ HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE
   must move the needle) and is logged with its reason.
 - PREGRASP, GRASP, RETURN: Ruckig trajectories (from `planner`), streamed one sample per tick.
 - CLOSE: the jaw closes to `jaw_closed_rad` and settles.
-- VERIFY: the tip lifts `lift_m` along ws z and holds `lift_hold_s`; the grasp is verified by vision when
-  the needle's estimated centre rose with the tool (within `verify_tolerance_m`).
+- VERIFY: the tip lifts `lift_m` along ws z in at least `lift_min_duration_s` and holds `lift_hold_s`; the
+  grasp is verified by vision when the needle rose with the tool (within `verify_tolerance_m`), measured
+  on MEASURED estimates (TRACKING, not a COASTING prediction) before and after the lift.
 - A LOST estimate, or one older than `max_estimate_age_s`, makes the arm brake to rest at the
   acceleration limits and wait there; nothing is ever extrapolated from an old estimate.
 Every state has a timeout; every transition is logged with its time and reason.
@@ -20,6 +21,7 @@ streams `TaskOutput.q` with ``servo_jp`` and `TaskOutput.jaw` with ``jaw/servo_j
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -79,6 +81,10 @@ class TaskConfig:
     jaw_settle_s: float = field(default=0.3, metadata={"range": (0.0, 10.0)})
     lift_m: float = field(default=0.010, metadata={"range": (0.0, 0.05)})  # the paper's 10 mm check lift
     lift_hold_s: float = field(default=1.0, metadata={"range": (0.0, 60.0)})
+    # The lift takes at least this long [s] (10 mm at <= ~7 mm/s mean): with a marker under the jaws the
+    # tracker follows two markers, and the dVRK-limited lift (~0.3 s, ~40 mm/s peak, ~1.6 mm per 25 Hz
+    # frame) outran its association in the reality-gap runs (the estimate coasted, then was lost).
+    lift_min_duration_s: float = field(default=1.5, metadata={"range": (0.0, 60.0)})
     # The needle must rise with the tool within this [m]: half the 10 mm lift, the midpoint between a held
     # needle (rises 10 mm: off by 0) and a dropped or left one (rises <= 0: off by >= 10 mm). 3 mm (3x the
     # still estimate's depth noise) failed held grasps in the reality-gap runs: the pose fit changes when the
@@ -126,8 +132,18 @@ class TaskOutput:
 
 
 class PickupTask:
+    """The paper's protocol as a state machine (module docstring), stepped once per control tick.
+
+    `marker_points_needle` (3, 3) [m], the marker centres in the needle frame in `MarkerId` order (the
+    estimator's needle model), makes VERIFY measure the rise on the markers seen in both images before
+    and after the lift, where the estimate is held by measurements. Without it the needle's centre is
+    used, which drifts when the jaws hide a marker (the pose then rotates freely about the line through
+    the two markers still seen, and the centre is off that line).
+    """
+
     def __init__(self, psm: PSM, controller: Controller, grasp_planner: GraspPlannerLike,
-                 T_rc_ws: ArrayLike, T_ws_ee: ArrayLike, config: TaskConfig | None = None) -> None:
+                 T_rc_ws: ArrayLike, T_ws_ee: ArrayLike, config: TaskConfig | None = None,
+                 marker_points_needle: ArrayLike | None = None) -> None:
         self.psm = psm
         self.controller = controller
         self.grasp_planner = grasp_planner
@@ -135,6 +151,12 @@ class PickupTask:
         self.T_ws_ee = as_transform(T_ws_ee, "T_ws_ee")
         self.T_rc_ee = self.T_rc_ws @ self.T_ws_ee
         self.cfg = config or TaskConfig()
+        self.marker_points_needle: NDArray[np.float64] | None = None
+        if marker_points_needle is not None:
+            m = np.asarray(marker_points_needle, dtype=float)
+            if m.shape != (3, 3) or not np.isfinite(m).all():
+                raise ConfigError("marker_points_needle", m.shape, "a finite (3, 3) array [m], one row per marker")
+            self.marker_points_needle = m
         self.dt = controller.dt
         self.trajectories = TrajectoryPlanner(MotionLimits.for_psm(psm))
         self.transitions: list[Transition] = []
@@ -148,8 +170,11 @@ class PickupTask:
         self._still_since: float | None = None
         self._replan_after = -math.inf
         self._plan: GraspPlanLike | None = None
-        self._lift_centre_before: NDArray[np.float64] | None = None
-        self._last_valid: NeedleEstimate | None = None  # newest estimate that passed `_valid`
+        self._lift_before: NeedleEstimate | None = None
+        self.verify_measure = ""  # how the last VERIFY measured the rise ('markers TAIL, TIP' or 'centre')
+        self._t_plan = math.inf
+        self._before_source = ""
+        self._last_measured: NeedleEstimate | None = None  # newest valid estimate with status TRACKING
         self._q_lift: NDArray[np.float64] | None = None
 
     # ---------------------------------------------------------------------------------------- helpers
@@ -159,10 +184,21 @@ class PickupTask:
         self.state = target
         self._t_state = t
 
-    def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float) -> None:
+    def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float,
+                          min_duration_s: float = 0.0) -> None:
+        """A Ruckig segment from the current setpoint to `q_goal`; if the time-optimal one is shorter than
+        `min_duration_s`, the same path time-scaled to that duration (limits v, a, j scaled by s, s^2, s^3)."""
         start = JointState(np.append(self._q, self._jaw), np.append(self._qd, 0.0), np.zeros(7))
-        self._traj = JointTrajectory([self.trajectories.segment(start, np.append(q_goal, jaw_goal))],
-                                     self.trajectories.limits)
+        goal = np.append(q_goal, jaw_goal)
+        seg = self.trajectories.segment(start, goal)
+        limits = self.trajectories.limits
+        if seg.duration < min_duration_s and bool(np.all(np.abs(start.qd) < 1e-9)):  # from rest: exact scaling
+            k = seg.duration / min_duration_s
+            limits = dataclasses.replace(limits, max_velocity=limits.max_velocity * k,
+                                         max_acceleration=limits.max_acceleration * k**2,
+                                         max_jerk=limits.max_jerk * k**3)
+            seg = TrajectoryPlanner(limits).segment(start, goal)
+        self._traj = JointTrajectory([seg], limits)
         self._traj_t0 = t
 
     def _elapsed_beyond(self, t: float, extra_s: float) -> bool:
@@ -180,9 +216,9 @@ class PickupTask:
         return (est is not None and est.status is not TrackStatus.LOST and est.T_ee_needle is not None
                 and t - est.timestamp <= self.cfg.max_estimate_age_s)
 
-    def _valid_since(self, t0: float) -> NeedleEstimate | None:
-        """The newest valid estimate captured at or after time `t0` [s], if any."""
-        est = self._last_valid
+    def _measured_since(self, t0: float) -> NeedleEstimate | None:
+        """The newest valid MEASURED (TRACKING) estimate captured at or after time `t0` [s], if any."""
+        est = self._last_measured
         return est if est is not None and est.timestamp >= t0 else None
 
     def _T_rc_needle(self, est: NeedleEstimate) -> NDArray[np.float64]:
@@ -215,8 +251,8 @@ class PickupTask:
     def step(self, t: float, estimate: NeedleEstimate | None) -> TaskOutput:
         """One control tick at time t [s] with the newest estimate (or None)."""
         valid = self._valid(t, estimate)
-        if valid:
-            self._last_valid = estimate
+        if valid and estimate is not None and estimate.status is TrackStatus.TRACKING:
+            self._last_measured = estimate
         s = self.state
         mode = "idle"
         timeout = self.cfg.follow_timeout_s if s is TaskState.FOLLOW else self.cfg.motion_timeout_s
@@ -242,6 +278,7 @@ class PickupTask:
                 if (self._still_since is not None and t - self._still_since >= self.cfg.still_hold_s
                         and t >= self._replan_after):
                     self._go(t, TaskState.PLAN, f"needle still for {t - self._still_since:.2f} s")
+                    self._t_plan = t
         elif s is TaskState.PLAN:
             mode = "hold"
             self._hold()
@@ -273,23 +310,30 @@ class PickupTask:
         elif s is TaskState.CLOSE:
             mode = "trajectory"
             if self._play(t) and self._elapsed_beyond(t, self.cfg.jaw_settle_s):
-                # The needle before the lift: the newest valid estimate taken after the jaw closed.
-                self._begin_lift(t, self._valid_since(self._traj_t0 + _require(self._traj, "a trajectory").duration))
+                # The needle before the lift: the newest measured estimate taken after the jaw closed; if the
+                # jaws hid too much for one, the newest since PLAN (the assistant held the needle still since).
+                closed_at = self._traj_t0 + _require(self._traj, "a trajectory").duration
+                before = self._measured_since(closed_at)
+                self._before_source = "after closing"
+                if before is None:
+                    before, self._before_source = self._measured_since(self._t_plan), "since planning"
+                self._begin_lift(t, before)
         elif s is TaskState.VERIFY:
             mode = "trajectory"
             if self._play(t) and self._elapsed_beyond(t, self.cfg.lift_hold_s):
-                # After: the newest valid estimate taken while holding at the top (one dropped or late frame
-                # at this very tick must not fail a held grasp; an estimate from before the lift never counts).
-                self._finish_verify(t, self._valid_since(self._traj_t0 + _require(self._traj, "a trajectory").duration))
+                # After: the newest measured estimate taken while holding at the top (one dropped or late
+                # frame at this very tick must not fail a held grasp; one from before the lift never counts).
+                lifted_at = self._traj_t0 + _require(self._traj, "a trajectory").duration
+                self._finish_verify(t, self._measured_since(lifted_at))
         else:
             mode = "idle"
         return TaskOutput(t=t, state=self.state, q=self._q.copy(), jaw=self._jaw, mode=mode)
 
     def _begin_lift(self, t: float, est: NeedleEstimate | None) -> None:
         if est is None:
-            self._go(t, TaskState.FAILED, "no valid estimate to verify the grasp against")
+            self._go(t, TaskState.FAILED, "no measured estimate to verify the grasp against")
             return
-        self._lift_centre_before = (self.T_rc_ee @ np.append(est.T_ee_needle[:3, 3], 1.0))[:3]  # type: ignore[index]
+        self._lift_before = est
         T_tip = self.psm.fk(self._q)
         up_rc = self.T_rc_ws[:3, :3] @ np.array([0.0, 0.0, self.cfg.lift_m])
         try:
@@ -297,18 +341,38 @@ class PickupTask:
         except Unreachable as exc:
             self._go(t, TaskState.FAILED, f"lift unreachable: {exc}")
             return
-        self._start_trajectory(t, self._q_lift, self.cfg.jaw_closed_rad)
+        self._start_trajectory(t, self._q_lift, self.cfg.jaw_closed_rad, self.cfg.lift_min_duration_s)
         self._go(t, TaskState.VERIFY, "jaw closed; lifting")
 
+    def _rise_ws(self, before: NeedleEstimate, after: NeedleEstimate) -> NDArray[np.float64]:
+        """The needle's displacement in ws [m] between two estimates: the mean over the markers seen in both
+        images in both estimates, else the centre's (see the class docstring)."""
+        Tb = self.T_rc_ee @ _require(before.T_ee_needle, "a needle pose")
+        Ta = self.T_rc_ee @ _require(after.T_ee_needle, "a needle pose")
+        seen = []
+        if self.marker_points_needle is not None:
+            both_b = {o.marker for o in before.observations if o.in_both}
+            seen = sorted(o.marker for o in after.observations if o.in_both and o.marker in both_b)
+        if seen:
+            m = np.c_[self.marker_points_needle[seen], np.ones(len(seen))].T  # (4, k) homogeneous
+            d_rc = ((Ta @ m)[:3] - (Tb @ m)[:3]).mean(axis=1)
+            self.verify_measure = "markers " + ", ".join(k.name for k in seen)
+        else:
+            d_rc = Ta[:3, 3] - Tb[:3, 3]
+            self.verify_measure = "centre"
+        self.verify_measure += f"; before the lift: {self._before_source}"
+        return self.T_rc_ws[:3, :3].T @ d_rc
+
     def _finish_verify(self, t: float, est: NeedleEstimate | None) -> None:
-        if est is None or self._lift_centre_before is None:
-            self._go(t, TaskState.FAILED, "no valid estimate after the lift")
+        if est is None or self._lift_before is None:
+            self._go(t, TaskState.FAILED, "no measured estimate after the lift")
             return
-        after = (self.T_rc_ee @ np.append(est.T_ee_needle[:3, 3], 1.0))[:3]  # type: ignore[index]
-        rise = self.T_rc_ws[:3, :3].T @ (after - self._lift_centre_before)  # in ws
+        rise = self._rise_ws(self._lift_before, est)
         miss = float(np.linalg.norm(rise - np.array([0.0, 0.0, self.cfg.lift_m])))
         if miss > self.cfg.verify_tolerance_m:
-            self._go(t, TaskState.FAILED, f"needle did not follow the lift: off by {miss * 1e3:.1f} mm")
+            self._go(t, TaskState.FAILED, f"needle did not follow the lift: off by {miss * 1e3:.1f} mm "
+                                          f"(on the {self.verify_measure})")
             return
         self._start_trajectory(t, self.psm.q_home, self.cfg.jaw_closed_rad)
-        self._go(t, TaskState.RETURN, f"grasp verified (needle followed the lift to {miss * 1e3:.1f} mm)")
+        self._go(t, TaskState.RETURN, f"grasp verified (needle followed the lift to {miss * 1e3:.1f} mm, "
+                                      f"on the {self.verify_measure})")

@@ -136,6 +136,10 @@ class CameraFaults:
     pixel_noise_sigma: float  # [intensity levels, 0..255] Gaussian noise added per pixel
     drop_probability: float  # [-] chance that a frame is lost
     latency: float  # [s] from capture to delivery
+    # Per marker and frame, the chance that something (a tool, tissue) starts hiding it from both cameras,
+    # for `marker_occlusion_frames` frames in a row.
+    marker_occlusion_probability: float  # [-]
+    marker_occlusion_frames: int  # [frames]
     seed: int
 
 
@@ -489,6 +493,8 @@ def _camera(n: _Node) -> CameraConfig:
         pixel_noise_sigma=f.number("pixel_noise_sigma", lo=0.0, hi=100.0),
         drop_probability=f.number("drop_probability", lo=0.0, hi=0.9),
         latency=f.number("latency", lo=0.0, hi=1.0),
+        marker_occlusion_probability=f.number("marker_occlusion_probability", lo=0.0, hi=0.5),
+        marker_occlusion_frames=f.integer("marker_occlusion_frames", lo=1, hi=1000),
         seed=f.integer("seed", lo=0),
     )
     f.close()

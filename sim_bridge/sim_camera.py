@@ -12,10 +12,12 @@ from collections import deque
 from typing import TYPE_CHECKING
 
 import cv2
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from sim_bridge.interfaces import StereoFrame
+from sim_bridge.needle import MARKER_GEOMS
 from sim_bridge.rendering import StereoRenderer
 from sim_bridge.scene import LEFT_CAMERA, RIGHT_CAMERA
 
@@ -53,6 +55,10 @@ class SimCamera:
         self._latest: StereoFrame | None = None
         self._index = 0
         self._streaming = True
+        model = world.env.sim.model._model
+        self._model = model
+        self._marker_geoms = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in MARKER_GEOMS]
+        self._occluded_for = [0] * len(MARKER_GEOMS)  # frames each marker stays hidden
 
     @property
     def streaming(self) -> bool:
@@ -101,7 +107,7 @@ class SimCamera:
             if self._rng.random() < self._cfg.faults.drop_probability:
                 self._index += 1
             else:
-                frame = self.capture_now(apply_faults=True)
+                frame = self._capture_occluded()
                 if self._cfg.faults.latency > 0.0:
                     self._pending.append(frame)
                 else:
@@ -116,6 +122,32 @@ class SimCamera:
     def _noisy(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         return add_pixel_noise(image, self._cfg.faults.pixel_noise_sigma, self._rng)
 
+    @property
+    def occluded_markers(self) -> tuple[int, ...]:
+        """Indices (into `sim_bridge.needle.MARKER_GEOMS`) of the markers hidden in the last streamed frame."""
+        return tuple(k for k, n in enumerate(self._occluded_for) if n > 0)
+
+    def _capture_occluded(self) -> StereoFrame:
+        """A streamed frame with the occlusion fault: each marker may start being hidden (both cameras) for
+        `marker_occlusion_frames` frames; a hidden marker's geom is made transparent for this render."""
+        f = self._cfg.faults
+        for k in range(len(self._occluded_for)):
+            if self._occluded_for[k] > 0:
+                self._occluded_for[k] -= 1
+            if self._occluded_for[k] == 0 and f.marker_occlusion_probability > 0.0 \
+                    and self._rng.random() < f.marker_occlusion_probability:
+                self._occluded_for[k] = f.marker_occlusion_frames
+        hidden = [self._marker_geoms[k] for k in self.occluded_markers]
+        # A material's colour overrides the geom's: detach it while the geom is transparent.
+        matid, rgba = self._model.geom_matid[hidden].copy(), self._model.geom_rgba[hidden].copy()
+        self._model.geom_matid[hidden] = -1
+        self._model.geom_rgba[hidden, 3] = 0.0
+        try:
+            return self.capture_now(apply_faults=True)
+        finally:
+            self._model.geom_matid[hidden] = matid
+            self._model.geom_rgba[hidden] = rgba
+
     def _fault_rng(self, episode_seed: int | None) -> np.random.Generator:
         seed = self._cfg.faults.seed
         return np.random.default_rng(seed if episode_seed is None else [seed, episode_seed])
@@ -124,5 +156,6 @@ class SimCamera:
         if episode_seed is not None:
             self._rng = self._fault_rng(episode_seed)
         self._pending.clear()
+        self._occluded_for = [0] * len(MARKER_GEOMS)
         self._latest = None
         self._next_due = self._first_due(self._w.time)

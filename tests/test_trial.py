@@ -152,3 +152,48 @@ def test_one_trial_end_to_end(tmp_path: Path) -> None:
     assert summary["n_trials"] == 1
     assert summary["controller"] == "mpc"
     assert (tmp_path / "trial_000.png").stat().st_size > 10_000
+
+
+# Record fields that are wall-clock measurements, not results: they differ between identical runs.
+WALL_CLOCK = {"wall_time_s"}
+
+
+def _results_only(record: dict) -> dict:
+    out = {k: v for k, v in record.items() if k not in WALL_CLOCK}
+    out["plan"] = {k: v for k, v in (record.get("plan") or {}).items() if k != "solve_time_s"}
+    out["servo"] = {k: v for k, v in (record.get("servo") or {}).items() if k != "solve_time_ms"}
+    return out
+
+
+@pytest.mark.slow
+def test_parallel_run_is_reproducible_and_resumes(tmp_path: Path) -> None:
+    """Two trials of the reality-gap config in one process (trial 1 runs after trial 0 in the same world),
+    then trial 1 again (its line removed, --resume) first in a fresh worker of a 2-process pool: the same
+    results field for field (no dependence on history or on the worker), and the summary has every field
+    the issue asks for."""
+    config = REPO / "configs" / "approach_grasp_40.yaml"
+    base = ["run", str(config), "--out", str(tmp_path), "--set", "trials=2", "--set", "video_trials=1",
+            "--set", "calibration.touch_points=4"]
+    assert main(base) == 0
+    first = {r["trial"]: r for r in map(json.loads, (tmp_path / "trials.jsonl").read_text().splitlines())}
+    assert sorted(first) == [0, 1]
+    assert all(r["error"] is None for r in first.values()), [r["error"] for r in first.values()]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("n_trials", "n_success", "n_miss", "n_fail", "success_rate", "tip_error_mm", "task_time_s",
+                "controller"):
+        assert key in summary, key
+    assert {"mean", "median", "max", "per_axis"} <= set(summary["tip_error_mm"])
+    assert set(summary["tip_error_mm"]["per_axis"]) == {"x", "y", "z"}
+    assert (tmp_path / "trial_000.gif").stat().st_size > 10_000
+    assert (tmp_path / "fig_tip_error_per_axis.png").stat().st_size > 1_000
+    assert "| success / trials | 32 / 40" in (tmp_path / "report.md").read_text()
+
+    lines = (tmp_path / "trials.jsonl").read_text().splitlines()
+    (tmp_path / "trials.jsonl").write_text(next(x for x in lines if json.loads(x)["trial"] == 0) + "\n")
+    assert main([*base, "--resume", "--workers", "2"]) == 0
+    again = {r["trial"]: r for r in map(json.loads, (tmp_path / "trials.jsonl").read_text().splitlines())}
+    assert sorted(again) == [0, 1]
+    assert _results_only(again[1]) == _results_only(first[1])
+    assert again[0] == first[0]  # a kept trial is not rewritten
+    assert main(["report", str(tmp_path)]) == 0
+    assert json.loads((tmp_path / "summary.json").read_text())["n_trials"] == 2

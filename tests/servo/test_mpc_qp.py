@@ -140,3 +140,39 @@ def test_kkt_at_an_active_joint_limit(psm: PSM) -> None:
     n, N = 6, mpc.problem.N
     pitch_rows = 3 * n * N + n * np.arange(N) + 1
     assert upper_active[pitch_rows].any(), "the pitch limit should bind"
+
+
+def test_qp_stays_feasible_when_braking_cannot_stop_in_time(psm: PSM) -> None:
+    """Retracting at 0.09 m/s, 1 mm below the workspace's top (z): no plan can stop inside the box (it
+    takes 20 mm at 0.2 m/s^2) nor reach rest within the horizon (a T = 0.036 m/s), as after a DLS fallback.
+    The QP still has a solution, and the plan that brakes every joint at the limit satisfies every row."""
+    cfg = ServoConfig(mpc=TIGHT)
+    mpc = MPCController(psm, cfg)
+    q = psm.q_home.copy()
+    q[2] += (psm.fk(q)[2, 3] - (cfg.safety.workspace_upper_rc[2] - 1e-3))  # tip 1 mm below the top face
+    assert psm.fk(q)[2, 3] == pytest.approx(cfg.safety.workspace_upper_rc[2] - 1e-3, abs=1e-9)
+    u_prev = np.zeros(6)
+    u_prev[2] = -0.09  # retracting: the tip moves up, toward the face
+    qp = mpc.problem.qp(q, u_prev, ServoTarget.position([0.0, 0.0, -0.03]), None)
+    res = _solve_osqp(qp)  # asserts 'solved'
+    Ax = qp.A @ res.x
+    assert np.all(Ax >= qp.lower - 1e-7)
+    assert np.all(Ax <= qp.upper + 1e-7)
+
+    # The braking plan, built from the definitions: step 0 may use a h_0, the later steps 0.9 a h_k.
+    N, m = cfg.mpc.horizon, cfg.mpc
+    h = np.full(N, cfg.dt * m.prediction_periods)
+    h[0] = cfg.dt
+    share = np.full(N, 0.9)
+    share[0] = 1.0
+    a = psm.max_acceleration
+    U = np.sign(u_prev) * np.maximum(np.abs(u_prev) - np.cumsum(h * share)[:, None] * a, 0.0)  # (N, n)
+    step = np.vstack([h[0] * U[0]] + [0.5 * h[k] * (U[k - 1] + U[k]) for k in range(1, N)])  # trapezoid
+    dq = np.cumsum(step, axis=0)
+    x_brake = np.concatenate(((dq / (cfg.dt * m.prediction_periods)).ravel(), U.ravel()))
+    Ab = qp.A @ x_brake
+    assert np.all(Ab >= qp.lower - 1e-9)
+    assert np.all(Ab <= qp.upper + 1e-9)
+    # And it is needed: without the relaxation the workspace rows would exclude it (z goes 20 mm up).
+    ws_top = cfg.safety.workspace_upper_rc[2] - m.workspace_margin_m - psm.fk(q)[2, 3]
+    assert (psm.jacobian(q)[2] @ dq[-1]) > ws_top + 1e-3

@@ -195,3 +195,97 @@ def test_verify_uses_the_newest_estimate_of_the_hold(psm: PSM) -> None:
     run(task, psm, script, 30.0)
     assert states(task)[-1] == "done"
     assert "verified" in task.transitions[-2].reason
+
+
+def test_verify_measures_the_rise_on_the_markers_seen(psm: PSM) -> None:
+    """After the lift the jaws hide the middle marker and the pose turns 60 deg about the line through the
+    two markers still seen (the rotation they cannot observe): the centre moves 6 mm off, but the seen
+    markers rose exactly 10 mm. With the marker model the grasp is verified on them; on the centre it fails."""
+    from estimation.state import MarkerDetection, MarkerId, MarkerObservation, ViewStatus
+    from planner.frames import so3_exp
+
+    r = 0.012  # [m] needle radius; markers at 30, 90 and 150 deg on the arc in the needle's xy plane
+    angles = np.radians([30.0, 90.0, 150.0])
+    markers = r * np.c_[np.cos(angles), np.sin(angles), np.zeros(3)]
+    p0 = markers[0]  # the tail-tip line: y = r sin 30 deg = 6 mm, along x
+    turn = transform(so3_exp(np.array([np.pi / 3, 0.0, 0.0])), p0) @ transform(np.eye(3), -p0)
+    # The centre moves by 2 * 6 mm * sin(30 deg) = 6 mm: more than the 5 mm tolerance.
+    assert np.linalg.norm(turn[:3, 3]) == pytest.approx(0.006)
+    det = MarkerDetection(u=1.0, v=1.0, area=10, bbox=(0, 0, 3, 3))
+    hidden_middle = tuple(
+        MarkerObservation(k, None, None, ViewStatus.HIDDEN, ViewStatus.HIDDEN) if k is MarkerId.MIDDLE
+        else MarkerObservation(k, det, det, ViewStatus.SEEN, ViewStatus.SEEN) for k in MarkerId)
+    base = grasped_script(psm)
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        e = base(t, task)
+        if task.state not in (TaskState.CLOSE, TaskState.VERIFY, TaskState.RETURN):
+            return e
+        T = e.T_ee_needle if task.state is TaskState.CLOSE else e.T_ee_needle @ turn
+        return NeedleEstimate(e.timestamp, e.status, e.still, T, None, None, None, None, hidden_middle, None, 0,
+                              TrackerCounters())
+
+    def verify_reason(marker_points: np.ndarray | None) -> str:
+        task = PickupTask(psm, make_controller("dls", ServoConfig(), psm), FakePlanner(psm), EYE, EYE,
+                          TaskConfig(), marker_points_needle=marker_points)
+        run(task, psm, script, 30.0)
+        return next(tr.reason for tr in task.transitions if tr.source is TaskState.VERIFY)
+
+    on_markers = verify_reason(markers)
+    assert "verified" in on_markers
+    assert "on the markers TAIL, TIP" in on_markers
+    assert "0.0 mm" in on_markers
+    on_centre = verify_reason(None)
+    assert "did not follow the lift: off by 6.0 mm (on the centre; before the lift: after closing)" in on_centre
+
+
+def test_marker_points_must_be_three_points(psm: PSM) -> None:
+    from planner.errors import ConfigError
+
+    with pytest.raises(ConfigError) as info:
+        PickupTask(psm, make_controller("dls", ServoConfig(), psm), FakePlanner(psm), EYE, EYE,
+                   marker_points_needle=np.zeros((2, 3)))
+    assert info.value.key_path == "marker_points_needle"
+
+
+def _lift(psm: PSM, min_duration: float) -> tuple[float, np.ndarray, PickupTask, list]:
+    task = make_task(psm, lift_min_duration_s=min_duration)
+    outs = run(task, psm, grasped_script(psm), 40.0)
+    t_verify = next(tr.t for tr in task.transitions if tr.target is TaskState.VERIFY)
+    t_return = next(tr.t for tr in task.transitions if tr.target is TaskState.RETURN)
+    lift = [o for o in outs if t_verify <= o.t < t_return]
+    z = np.array([psm.fk(o.q)[2, 3] for o in lift])
+    moving = np.flatnonzero(np.abs(z - z[-1]) > 1e-9)
+    return (moving[-1] + 1) * DT, z, task, lift
+
+
+def test_lift_takes_at_least_its_minimum_duration(psm: PSM) -> None:
+    """The lift is the time-optimal Ruckig segment, time-scaled when shorter than `lift_min_duration_s`:
+    same path, the duration asked for, still within every limit."""
+    optimal, z0, _, _ = _lift(psm, 0.0)
+    assert 0.1 < optimal < 1.0  # the dVRK limits lift 10 mm in about half a second
+    for min_duration in (0.5 * optimal, 3.0):
+        duration, z, task, lift = _lift(psm, min_duration)
+        assert duration == pytest.approx(max(optimal, min_duration), abs=0.01)  # last ms move < 1 nm
+        assert z[-1] - z[0] == pytest.approx(0.010, abs=1e-6)  # T_rc_ws = I: ws z is rc z
+        Q = np.array([o.q for o in lift])
+        assert np.all(np.abs(np.diff(Q, axis=0)) / DT <= psm.max_velocity * (1 + 1e-9))
+        assert states(task)[-1] == "done"
+    np.testing.assert_allclose(z[-1], z0[-1], atol=1e-12)  # the same end point
+
+
+def test_verify_falls_back_to_the_estimate_since_planning(psm: PSM) -> None:
+    """No measured estimate after the jaws close (they hide the markers: the track coasts): the rise is
+    measured from the newest measured estimate since PLAN (the assistant held the needle still since)."""
+    grasped = grasped_script(psm)
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        e = grasped(t, task)
+        if task.state is TaskState.CLOSE:
+            return estimate(t, e.T_ee_needle[:3, 3], status=TrackStatus.COASTING)
+        return e
+
+    task = make_task(psm)
+    run(task, psm, script, 30.0)
+    assert states(task)[-1] == "done"
+    assert "before the lift: since planning" in task.transitions[-2].reason

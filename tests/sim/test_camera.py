@@ -137,3 +137,38 @@ def test_pixel_noise_has_the_configured_statistics_and_is_seeded():
     sat = add_pixel_noise(np.full((10, 10, 3), 255, np.uint8), 50.0, np.random.default_rng(1))
     assert sat.dtype == np.uint8
     assert sat.max() == 255
+
+
+def test_marker_occlusion_hides_markers_from_both_cameras_for_its_duration():
+    import dataclasses
+
+    from sim_bridge.config import load_sim_config
+
+    cfg = load_sim_config("sim_default.yaml")
+    faults = dataclasses.replace(cfg.camera.faults, marker_occlusion_probability=0.3, marker_occlusion_frames=3,
+                                 seed=4)
+    cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, faults=faults))
+    with SimWorld(cfg) as w:
+        cam, last, rows = w.camera, -1, []
+        for _ in range(round(1.0 / w.period)):
+            w.tick()
+            f = cam.latest()
+            if f is not None and f.index != last:
+                last = f.index
+                rows.append((cam.occluded_markers, len(green_blobs(f.left)[0]), len(green_blobs(f.right)[0])))
+        clean = cam.capture_now(apply_faults=False)
+    assert len(green_blobs(clean.left)[0]) == 3  # the model is restored after each occluded render
+    assert any(hidden for hidden, _, _ in rows)
+    assert any(not hidden for hidden, _, _ in rows)
+    for hidden, n_left, n_right in rows:
+        assert n_left == n_right == 3 - len(hidden)
+    # An occlusion lasts exactly marker_occlusion_frames frames (unless it is still running at the end).
+    for k in range(3):
+        runs, n = [], 0
+        for hidden, _, _ in rows:
+            if k in hidden:
+                n += 1
+            elif n:
+                runs.append(n)
+                n = 0
+        assert all(r % 3 == 0 for r in runs), (k, runs)  # back-to-back occlusions add up in threes

@@ -1,0 +1,178 @@
+"""Bench items of the image side: the whole perception pipeline, marker detection, triangulation, KF step.
+
+All run on the synthetic renderer of `estimation.synthetic` (no simulator): a parallel stereo rig with
+f = 800 px at 640x480 (scaled with the width), 5 mm baseline, the needle 125 mm away over a tissue
+background, 25 Hz (the paper's stream).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from estimation import frames
+from estimation.camera import StereoRig
+from estimation.config import EstimationConfig
+from estimation.needle import NeedleModel
+from experiments.bench_item import Item
+
+RATE_HZ = 25.0  # the paper's endoscope stream
+MOVING_S = 2.0  # the rendered sequence: the needle moves for 2 s, then rests
+FOCAL_640_PX = 800.0  # [px] at 640x480: a ~44 deg horizontal field of view, like the sim's endoscope
+BASELINE_M = 0.005  # [m] ~5 mm for a 12 mm stereo scope (psm.md)
+PIXEL_NOISE_PX = 0.3  # [px] centroid noise of the non-image items: configs/estimation.yaml tracker.pixel_sigma
+
+
+def sequence_pose(t: float) -> NDArray[np.float64]:
+    """T_ee_needle at time t [s] of the rendered sequence: moving for `MOVING_S`, then still."""
+    s = min(t, MOVING_S)
+    return wander_pose(s)
+
+
+def wander_pose(t: float) -> NDArray[np.float64]:
+    """T_ee_needle [m] of a needle facing the camera 125 mm away, wandering +-6 mm / +-0.3 rad (no rest)."""
+    c = np.array([0.006 * math.sin(math.pi * t), 0.004 * math.sin(2 * math.pi * t / 3.0), 0.125])
+    w = np.array([math.pi + 0.3 * math.sin(math.pi * t), 0.25 * math.sin(2 * math.pi * t / 3.0), 0.4 * t])
+    return frames.transform(frames.so3_exp(w), c)
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedSequence:
+    """Stereo frames (BGR uint8) of `sequence_pose` at k / RATE_HZ, with the rig and the true poses."""
+
+    rig: StereoRig
+    model: NeedleModel
+    frames: tuple[tuple[NDArray[np.uint8], NDArray[np.uint8]], ...]
+    T_ee_needle: tuple[NDArray[np.float64], ...]
+
+
+@lru_cache(maxsize=4)
+def rendered_sequence(width: int, height: int, seed: int, n_frames: int) -> RenderedSequence:
+    """The sequence the perception items and the tracker comparison share (rendered once per size)."""
+    from estimation.synthetic import render_stereo, tissue_background
+
+    rig = StereoRig.parallel(width, height, FOCAL_640_PX * width / 640.0, BASELINE_M)
+    model = NeedleModel.from_yaml()
+    rng = np.random.default_rng(seed)
+    bg = (tissue_background(width, height, rng), tissue_background(width, height, rng))
+    poses = tuple(sequence_pose(k / RATE_HZ) for k in range(n_frames))
+    seq = tuple(render_stereo(rig, model, T, bg, rng=rng) for T in poses)
+    return RenderedSequence(rig, model, seq, poses)
+
+
+def perception_items(seed: int, n_frames: int = 100) -> list[Item]:
+    """Stereo pair -> filtered needle estimate (`NeedlePipeline.process`), frame by frame, 25 Hz sequence.
+
+    The needle moves for 2 s, then rests for 2 s. Timed per frame from the first (full-image
+    initialisation) frame on, so the p99 includes initialisation and the still-pose batch fit; no warm-up.
+    """
+    from estimation.pipeline import NeedlePipeline
+
+    items = []
+    for width, height in ((640, 480), (1280, 1024)):
+        seq = rendered_sequence(width, height, seed, n_frames)
+        pipe = NeedlePipeline(seq.rig, seq.model, EstimationConfig.from_yaml())
+
+        def call(i: int, seq: RenderedSequence = seq, pipe: NeedlePipeline = pipe) -> None:
+            left, right = seq.frames[i % len(seq.frames)]
+            pipe.process(left, right, i / RATE_HZ)
+
+        items.append(Item(f"perception_{width}x{height}", f"stereo pair -> filtered needle estimate, {width}x{height}",
+                          call, unit="ms", max_n=n_frames, warmup_n=0))
+    return items
+
+
+def detection_item(seed: int, n_frames: int) -> Item:
+    """`MarkerDetector.detect` on the whole left 640x480 image of each frame of the rendered sequence.
+
+    The whole-image search is the detector's worst case (start-up and after LOST; while tracking the
+    pipeline searches only windows around the predicted markers). Count: blobs found; -1 marks a frame
+    where it did not find exactly the 3 markers.
+    """
+    from estimation.markers import MarkerDetector
+
+    seq = rendered_sequence(640, 480, seed, n_frames)
+    detector = MarkerDetector(EstimationConfig.from_yaml().detector)
+    item = Item("marker_detection_640x480", "green-marker detection, whole 640x480 image (HSV, components, "
+                "weighted centroids)", lambda i: None, unit="ms", count_name="blobs")
+
+    def call(i: int) -> None:
+        n = len(detector.detect(seq.frames[i % len(seq.frames)][0]))
+        item.counts.append(n if n == 3 else -1)
+
+    item.call = call
+    return item
+
+
+def _noisy_projections(rig: StereoRig, model: NeedleModel, poses: list[NDArray[np.float64]],
+                       rng: np.random.Generator) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    out = []
+    for T in poses:
+        ul, ur = rig.project_ideal(frames.apply(T, model.marker_points))
+        out.append((ul + rng.normal(0.0, PIXEL_NOISE_PX, ul.shape), ur + rng.normal(0.0, PIXEL_NOISE_PX, ur.shape)))
+    return out
+
+
+def triangulation_item(seed: int, n_inputs: int) -> Item:
+    """`triangulate` (optimal: Hartley-Sturm correction, then DLT) of the 3 markers from one stereo pair.
+
+    Inputs: the ideal-pixel projections of the markers of `wander_pose` at random times, with 0.3 px
+    noise; the rig's fundamental matrix is passed in, as the tracker does.
+    """
+    from estimation.triangulation import triangulate
+
+    rig = StereoRig.parallel(640, 480, FOCAL_640_PX, BASELINE_M)
+    model = NeedleModel.from_yaml()
+    rng = np.random.default_rng(seed)
+    uv = _noisy_projections(rig, model, [wander_pose(t) for t in rng.uniform(0.0, 6.0, n_inputs)], rng)
+    P_l, P_r, F = rig.P_left, rig.P_right, rig.fundamental
+
+    def call(i: int) -> None:
+        ul, ur = uv[i % n_inputs]
+        triangulate(P_l, P_r, ul, ur, F=F)
+
+    return Item("triangulation_3pts", "optimal two-view triangulation of the 3 markers (incl. input checks)", call)
+
+
+def kf_item(seed: int, n_inputs: int) -> Item:
+    """One filter step as the pipeline runs it per tracked frame: `predict` to the frame time, then the
+    iterated-EKF `update_pixels` with the 6 marker centroids (3 markers x 2 cameras, 0.3 px noise).
+
+    A stateful 25 Hz sequence along `wander_pose` (never still), the filter initialised at the true
+    first pose; each call is the next frame. Count: image points fused; -1 marks a gated frame.
+    """
+    from estimation.kalman import NeedleKalmanFilter
+    from estimation.reprojection import PoseObservations
+    from estimation.state import StereoPoints
+
+    rig = StereoRig.parallel(640, 480, FOCAL_640_PX, BASELINE_M)
+    model = NeedleModel.from_yaml()
+    config = EstimationConfig.from_yaml()
+    rng = np.random.default_rng(seed)
+    n = n_inputs + 1
+    uv = _noisy_projections(rig, model, [wander_pose(k / RATE_HZ) for k in range(n)], rng)
+    seen = np.ones(3, dtype=bool)
+    points = [StereoPoints(ul, ur, seen, seen) for ul, ur in uv]
+    kf = NeedleKalmanFilter(config.filter)
+    # Initial covariance: 1 mm and 0.05 rad standard deviations, about one frame's triangulate-then-fit error.
+    kf.initialise(0.0, wander_pose(0.0), np.diag([1e-3**2] * 3 + [0.05**2] * 3))
+    sigma = config.tracker.pixel_sigma
+    item = Item("kf_step", "Kalman filter predict + iterated-EKF update with 6 image points", lambda i: None,
+                count_name="points_fused", warmup_n=0)
+    frame = [0]
+
+    def call(i: int) -> None:
+        frame[0] += 1
+        k = 1 + (frame[0] - 1) % (n - 1)
+        if k == 1:  # wrapped around: restart the sequence from the true first pose
+            kf.initialise(0.0, wander_pose(0.0), np.diag([1e-3**2] * 3 + [0.05**2] * 3))
+        kf.predict(k / RATE_HZ)
+        accepted, _, _ = kf.update_pixels(PoseObservations.from_points(rig, model, points[k]), sigma)
+        item.counts.append(points[k].n_points if accepted else -1)
+
+    item.call = call
+    return item

@@ -1,0 +1,208 @@
+"""The `robustness` job (issue 7): pick-up success against each source of error, one factor at a time.
+
+Each sweep point is a whole pick-up run (`experiments.trial.run_on`): the base trial config with one
+factor set to one value, the others at the base's values, recalibrated (a kinematic error changes what
+the touches record), `trials` trials on the same seeds at every point. Points live in their own run
+directories (``<factor>/<value>/``), so a killed sweep resumes point by point, trial by trial.
+
+Factors (each a named, typed change of the simulator or of the calibration the pipeline uses):
+
+- ``pixel_noise_sigma``: Gaussian pixel noise of the endoscope [intensity levels];
+- ``drop_probability``: probability that a frame is lost [-];
+- ``latency_s``: capture-to-delivery delay of every frame [s];
+- ``marker_occlusion_probability``: per marker and frame, the chance that something starts hiding it from
+  both cameras for the base's ``marker_occlusion_frames`` frames [-];
+- ``kinematic_error_scale``: the base's reality gap (joint offsets, insertion scale error) times this [-];
+- ``calibration_error_mm``: ``T_rc_ws`` displaced by this much along a seeded random direction [mm] (an
+  error of the touch registration, on top of what it really made).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from experiments.calibration import Calibration
+from experiments.config import as_dict, build, read_yaml
+from experiments.environment import environment
+from experiments.report import load_paper_reference
+from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_records, write_json
+from experiments.runner import RunOptions
+from experiments.trial import TrialConfig, prepare_sim, run_on, summarise
+from planner.errors import ConfigError
+from sim_bridge.config import SimConfig
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+FIGURE_FILE = "fig_robustness.png"
+REPORT_FILE = "report.md"
+
+
+@dataclass(frozen=True)
+class RobustnessConfig:
+    job: Literal["robustness"]
+    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
+    trials: int = field(default=4, metadata={"range": (1, 10_000)})  # per sweep point
+    base: str = "approach_grasp_40.yaml"  # the pick-up trial config every point starts from
+    video_trials: int = field(default=0, metadata={"range": (0, 10_000)})
+    sweeps: dict[str, tuple[float, ...]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, values in self.sweeps.items():
+            if name not in FACTORS:
+                raise ConfigError(f"sweeps.{name}", list(values), f"one of the factors {sorted(FACTORS)}")
+            factor = FACTORS[name]
+            for k, v in enumerate(values):
+                if not factor.lo <= v <= factor.hi:
+                    raise ConfigError(f"sweeps.{name}[{k}]", v, f"a value in [{factor.lo}, {factor.hi}] {factor.unit}")
+        if not self.sweeps:
+            raise ConfigError("sweeps", {}, "at least one factor with values")
+
+
+# ------------------------------------------------------------------------------------------ factors
+
+
+@dataclass(frozen=True)
+class Factor:
+    name: str
+    unit: str
+    lo: float
+    hi: float
+    sim: Callable[[SimConfig, float], SimConfig] | None = None
+    calibration: Callable[[Calibration, float, int], Calibration] | None = None
+
+
+def _faults(sim: SimConfig, **changes: float) -> SimConfig:
+    cam = sim.camera
+    return dataclasses.replace(sim, camera=dataclasses.replace(cam, faults=dataclasses.replace(cam.faults, **changes)))
+
+
+def _kinematic_scale(sim: SimConfig, scale: float) -> SimConfig:
+    gap = sim.reality_gap
+    return dataclasses.replace(sim, reality_gap=dataclasses.replace(
+        gap, joint_offsets=tuple(scale * o for o in gap.joint_offsets),
+        insertion_scale=1.0 + scale * (gap.insertion_scale - 1.0)))
+
+
+def displace_T_rc_ws(cal: Calibration, mm: float, seed: int) -> Calibration:
+    """`cal` with ``T_rc_ws`` moved by `mm` [mm] along a seeded random unit direction of /rc."""
+    d = np.random.default_rng([seed, 7919]).normal(size=3)
+    T = cal.T_rc_ws.copy()
+    T[:3, 3] += mm * 1e-3 * d / np.linalg.norm(d)
+    report = {**cal.report, "robustness_T_rc_ws_displacement_mm": mm}
+    return dataclasses.replace(cal, T_rc_ws=T, report=report)
+
+
+FACTORS: dict[str, Factor] = {f.name: f for f in (
+    Factor("pixel_noise_sigma", "[intensity levels]", 0.0, 100.0,
+           sim=lambda s, v: _faults(s, pixel_noise_sigma=v)),
+    Factor("drop_probability", "[-]", 0.0, 0.95, sim=lambda s, v: _faults(s, drop_probability=v)),
+    Factor("latency_s", "[s]", 0.0, 1.0, sim=lambda s, v: _faults(s, latency=v)),
+    Factor("marker_occlusion_probability", "[-]", 0.0, 0.5,
+           sim=lambda s, v: _faults(s, marker_occlusion_probability=v)),
+    Factor("kinematic_error_scale", "[x the base gap]", 0.0, 20.0, sim=_kinematic_scale),
+    Factor("calibration_error_mm", "[mm]", 0.0, 50.0, calibration=displace_T_rc_ws),
+)}
+
+
+def point_dir(out: Path, factor: str, value: float) -> Path:
+    return out / factor / f"{value:g}"
+
+
+# ------------------------------------------------------------------------------------------ run
+
+
+def _base_trial_config(cfg: RobustnessConfig) -> TrialConfig:
+    path = Path(cfg.base)
+    if not path.is_absolute() and not path.exists():
+        path = CONFIG_DIR / path
+    doc = read_yaml(path)
+    if doc.get("job") != "pickup_trial":
+        raise ConfigError("base", cfg.base, "a pickup_trial config (e.g. approach_grasp_40.yaml)")
+    base = build(TrialConfig, doc)
+    if base.controller == "both":
+        raise ConfigError("base", cfg.base, "a config with one controller (mpc or dls)")
+    return dataclasses.replace(base, seed=cfg.seed, trials=cfg.trials, video_trials=cfg.video_trials)
+
+
+def point_row(factor: str, value: float, summary: dict[str, Any]) -> dict[str, Any]:
+    """One line of the sweep table from a point's summary."""
+    tip = summary.get("tip_error_mm", {})
+    tt = summary.get("task_time_s", {})
+    return {"factor": factor, "value": value, "n_trials": summary.get("n_trials"),
+            "n_success": summary.get("n_success"), "success_rate": summary.get("success_rate"),
+            "n_task_completed": summary.get("n_task_completed"), "tip_error_mean_mm": tip.get("mean"),
+            "task_time_mean_s": tt.get("mean")}
+
+
+def run(cfg: RobustnessConfig, out: Path, options: RunOptions) -> dict[str, Any]:
+    base = _base_trial_config(cfg)
+    sim0 = prepare_sim(base)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / CONFIG_FILE, as_dict(cfg))
+    rows: dict[str, list[dict[str, Any]]] = {}
+    for name, values in cfg.sweeps.items():
+        factor = FACTORS[name]
+        for value in values:
+            d = point_dir(out, name, value)
+            sim = factor.sim(sim0, value) if factor.sim else sim0
+            perturb = (lambda c, f=factor, v=value: f.calibration(c, v, cfg.seed)) if factor.calibration else None
+            print(f"--- {name} = {value:g} {factor.unit}", flush=True)
+            summary = run_on(base, sim, d, options, perturb)  # type: ignore[arg-type]
+            del summary  # the printable view; the row comes from the point's own summary.json
+            rows.setdefault(name, []).append(point_row(name, value, summarise(read_records(d), base)))
+    summary = {"job": "robustness", "trials_per_point": cfg.trials, "base": cfg.base, "sweeps": rows}
+    write_json(out / SUMMARY_FILE, summary)
+    env = environment()
+    write_json(out / ENVIRONMENT_FILE, env)
+    write_robustness_report(out, summary, as_dict(cfg), env)
+    return {f"{name} = {r['value']:g}": {
+        "success_rate": r["success_rate"] if r["success_rate"] is not None else math.nan, "n": r["n_trials"]}
+        for name, rs in rows.items() for r in rs}
+
+
+def write_robustness_report(out: Path, summary: dict[str, Any], config: dict[str, Any],
+                            env: dict[str, Any]) -> Path:
+    """report.md and fig_robustness.png: success rate against each factor (one panel per factor)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sweeps = summary["sweeps"]
+    paper = load_paper_reference().get("approach_grasp", {})
+    paper_rate = paper["success"] / paper["trials"] if paper.get("trials") else None
+    fig, axes = plt.subplots(1, len(sweeps), figsize=(4.2 * len(sweeps), 3.6), squeeze=False)
+    for ax, (name, rows) in zip(axes[0], sweeps.items(), strict=True):
+        x = [r["value"] for r in rows]
+        y = [100.0 * r["success_rate"] if r["success_rate"] is not None else np.nan for r in rows]
+        ax.plot(x, y, "o-", label="ours")
+        if paper_rate is not None:
+            ax.axhline(100.0 * paper_rate, ls="--", c="gray", label="paper (real dVRK, 32/40)")
+        ax.set(xlabel=f"{name} {FACTORS[name].unit}", ylabel="success [%]", ylim=(-5, 105))
+        ax.legend(fontsize=7)
+    fig.suptitle(f"pick-up success vs each error source ({summary['trials_per_point']} trials per point)")
+    fig.tight_layout()
+    fig.savefig(out / FIGURE_FILE, dpi=90)
+    plt.close(fig)
+    lines = ["# Robustness sweep", "",
+             f"Base config `{summary['base']}`; {summary['trials_per_point']} trials per point on the same seeds; "
+             "one factor changed at a time. Each point's own report is in its folder.", "",
+             f"![success vs factor]({FIGURE_FILE})", "",
+             "| factor | value | success | tasks completed | mean tip error [mm] | mean task time [s] |",
+             "|---|---|---|---|---|---|"]
+    for name, rows in sweeps.items():
+        for r in rows:
+            tip = "n/a" if r["tip_error_mean_mm"] is None else f"{r['tip_error_mean_mm']:.2f}"
+            tt = "n/a" if r["task_time_mean_s"] is None else f"{r['task_time_mean_s']:.2f}"
+            lines.append(f"| {name} {FACTORS[name].unit} | {r['value']:g} | {r['n_success']} / {r['n_trials']} | "
+                         f"{r['n_task_completed']} | {tip} | {tt} |")
+    lines += ["", f"Commit `{env.get('git_commit')}`, seed {config.get('seed')}.", ""]
+    path = out / REPORT_FILE
+    path.write_text("\n".join(lines))
+    return path
