@@ -79,6 +79,12 @@ estimation:
     # prediction's 1-sigma position spread is then sqrt(q t^3 / 3) ~ 6.5 mm (~40 px at 125 mm): the
     # gates approach their 80 px cap and a full-image search is the better way back.
     lost_timeout: 0.5
+    # After LOST, for up to 3 s since the last accepted update, a frame where the full-image search finds
+    # no marker triple is still searched around the filter's (widening, 80 px-capped) prediction: two
+    # markers in stereo there re-acquire the track (counted as reacquisitions), the last pose supplying
+    # the rotation about their chord. 3 s: a needle held in the jaws hides one marker from the jaw closing
+    # to the end of the check (servo.task: 0.3 s settle + 1.5 s lift + 1.0 s hold = 2.8 s). 0 disables it.
+    reacquire_timeout: 3.0
     # Velocity prior at initialisation: 50 mm/s and 1 rad/s (1 sigma) cover a hand-held needle.
     initial_velocity_std: 0.05
     initial_angular_velocity_std: 1.0

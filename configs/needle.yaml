@@ -21,3 +21,8 @@ needle:
   # 3 mm bands: at 150 mm and f = 800 px a band is ~16 px long and ~4 px wide (> 60 px of area), enough
   # for a stable centroid; short enough (14 deg of arc) that its centroid stays on the arc (< 0.02 mm off).
   band_length: 0.003
+  # Outer diameter of the bands; 0 = painted on the wire (the paper's needle; the synthetic renders). The
+  # simulator paints its bands as 1.0 mm straight sleeves over the 0.8 mm wire (the thinnest straight band
+  # that covers the curved wire along its 3 mm: sagitta 0.09 mm), ~1.25x the area predicted here; the
+  # trial refuses a sim whose bands are thicker than a painted one (experiments.trial.sim_config_for).
+  band_diameter: 0.0

@@ -81,7 +81,9 @@ needle:
     # experiments refuse a sim config where they do not. Tip-side, middle (the tracked one), tail-side.
     arc_fractions_from_tip: [0.08333333333333333, 0.5555555555555556, 0.8888888888888888]
     length: 0.003            # [m] painted bands, 3 mm along the wire
-    diameter: 0.0014         # [m] sleeves over the 0.8 mm wire, visible from any side
+    # [m] painted bands as configs/needle.yaml models them: a straight 3 mm band must be >= 0.99 mm to
+    # cover the curved 0.8 mm wire (sagitta 0.09 mm at r = 12 mm), so 1.0 mm, visible from any side.
+    diameter: 0.0010
     rgba: [0.10, 0.85, 0.15, 1.0]
     emission: 0.25           # saturated green under the endoscope light, as in the paper's Fig. 4
   # Held facing the endoscope (the paper's assumption): normal toward the camera, tail to the right of

@@ -158,6 +158,7 @@ class FilterConfig:
     angular_accel_psd: float = field(metadata=spec(0.0, 1e4, "rad^2/s^3", lo_open=True))
     gate_probability: float = field(metadata=spec(0.5, 1.0, lo_open=True))
     lost_timeout: float = field(metadata=spec(0.0, 60.0, "s", lo_open=True))
+    reacquire_timeout: float = field(metadata=spec(0.0, 60.0, "s"))
     initial_velocity_std: float = field(metadata=spec(0.0, 10.0, "m/s", lo_open=True))
     initial_angular_velocity_std: float = field(metadata=spec(0.0, 100.0, "rad/s", lo_open=True))
 

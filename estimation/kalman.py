@@ -83,6 +83,11 @@ class NeedleKalmanFilter:
         return frames.transform(frames.so3_exp(x[3:6]) @ self._R_ref, x[:3])
 
     @property
+    def last_update_time(self) -> float | None:
+        """Time [s] of the last accepted update (or of `initialise`); None before initialisation."""
+        return self._t_last_update
+
+    @property
     def velocity(self) -> NDArray[np.float64]:
         """Centre velocity in ``ee`` [m/s]."""
         self._require()

@@ -50,6 +50,9 @@ class NeedleModel:
         arc_span: angle the needle spans from tail end to tip end [rad] (pi for a half-circle).
         marker_arc: (tail, middle, tip) band centres as arc angles from the tail end [rad], increasing.
         band_length: arc length of each green band [m].
+        band_diameter: outer diameter of each band [m]; 0 = bands painted on the wire (as thick as the
+            wire, the paper's needle); sleeves over the wire (the simulator's) are thicker. It sets the
+            predicted blob width, hence the area tests that flag a partly hidden or merged marker.
     """
 
     radius: float = field(metadata=spec(0.0, 0.1, "m", lo_open=True))
@@ -57,6 +60,7 @@ class NeedleModel:
     arc_span: float = field(metadata=spec(0.0, 2.0 * math.pi, "rad", lo_open=True))
     marker_arc: tuple[float, float, float] = field(metadata=spec(0.0, 2.0 * math.pi, "rad", length=3))
     band_length: float = field(metadata=spec(0.0, 0.05, "m", lo_open=True))
+    band_diameter: float = field(default=0.0, metadata=spec(0.0, 0.01, "m"))
 
     def __post_init__(self) -> None:
         as_float(self.radius, "radius", 0.0, 0.1, lower_open=True)
@@ -66,6 +70,10 @@ class NeedleModel:
         if not 0.0 < self.band_length < self.radius * self.arc_span:
             raise ConfigError("band_length", self.band_length,
                               f"in (0, arc length = {self.radius * self.arc_span:.6g}) m")
+        if self.band_diameter != 0.0 and not self.wire_diameter <= self.band_diameter < self.radius:
+            raise ConfigError("band_diameter", self.band_diameter,
+                              f"0 (painted on the wire) or in [wire_diameter = {self.wire_diameter:g}, "
+                              f"radius = {self.radius:g}) m")
         a = tuple(float(x) for x in self.marker_arc)
         if len(a) != 3 or not (0.0 <= a[0] < a[1] < a[2] <= self.arc_span):
             raise ConfigError("marker_arc", self.marker_arc,
@@ -74,7 +82,8 @@ class NeedleModel:
 
     @classmethod
     def from_dict(cls, d: object, where: str = "needle") -> NeedleModel:
-        """Build from a mapping with keys radius, wire_diameter, arc_span, marker_arc, band_length."""
+        """Build from a mapping with keys radius, wire_diameter, arc_span, marker_arc, band_length,
+        band_diameter."""
         return load_section(cls, d, where)
 
     @classmethod
@@ -88,16 +97,25 @@ class NeedleModel:
     # ------------------------------------------------------------------------------------ geometry
 
     @property
+    def band_width(self) -> float:
+        """Diameter [m] of a band as the cameras see it: `band_diameter`, or the wire's if painted on it."""
+        return self.band_diameter if self.band_diameter > 0.0 else self.wire_diameter
+
+    @property
     def marker_angles(self) -> NDArray[np.float64]:
         """Arc angles (3,) [rad] of the markers in the needle frame (tail at 0)."""
         return np.asarray(self.marker_arc) - self.marker_arc[0]
 
     @property
     def marker_radius(self) -> float:
-        """Distance [m] from the circle centre to the centroid of one band: a band spanning the arc angle
-        ``phi = band_length / radius`` has its centroid at ``radius * sin(phi / 2) / (phi / 2)``, inside the
-        arc (0.03 mm, ~0.2 px at 120 mm, for a 3 mm band on a 12 mm needle). The image centroid of a band
-        is the projection of this point, not of the arc point."""
+        """Distance [m] from the circle centre to the centroid of one band. A band painted on the wire,
+        spanning the arc angle ``phi = band_length / radius``, has its centroid at
+        ``radius * sin(phi / 2) / (phi / 2)``, inside the arc (0.03 mm, ~0.2 px at 120 mm, for a 3 mm band
+        on a 12 mm needle). A sleeve (`band_diameter` > 0) is a straight tube centred on the arc (the
+        simulator's, `sim_bridge.needle`): its centroid is on the arc. The image centroid of a band is the
+        projection of this point, not of the arc point."""
+        if self.band_diameter > 0.0:
+            return self.radius
         half = 0.5 * self.band_length / self.radius
         return self.radius * math.sin(half) / half
 

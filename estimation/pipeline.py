@@ -4,7 +4,8 @@ Per frame:
 
 1. Predict the constant-velocity filter (`kalman.NeedleKalmanFilter`) to the frame's time. A filter
    whose last accepted update is older than the lost timeout is LOST: the pipeline forgets it and
-   re-initialises by itself.
+   re-initialises by itself; until ``reacquire_timeout`` after the last update, a frame without a marker
+   triple is also searched around the filter's prediction, where two markers in stereo re-acquire it.
 2. Tracking: project the predicted markers with their covariance, detect green blobs only in windows
    around them and associate (`tracking.MarkerTracker.track`). Initialisation: search the full images for
    a needle-shaped marker triple (`tracking.MarkerTracker.initialise`), measure its pose by reprojection
@@ -15,7 +16,8 @@ Per frame:
    behind a Mahalanobis gate (any >= 2 image points: a marker seen in one camera only still counts).
 4. Decide stillness with hysteresis (`stillness.StillnessDetector`). While still, the pose is the batch
    fit of all image points since the needle came to rest (`stillness.StillPoseBatch`); if that fit
-   settles on the mirrored tilt, the filter is re-seeded there (``mirror_flips``).
+   settles on the mirrored tilt, the filter is re-seeded there (``mirror_flips``); if it fails its
+   chi-square test, the needle moved meanwhile and the batch restarts (``batch_restarts``).
 5. Return a `state.NeedleEstimate`: pose in ``ee`` (and in ``rc`` if ``T_rc_ee`` is known), covariance,
    velocities, status, still flag, per-marker observations and running counters.
 """
@@ -57,6 +59,11 @@ from estimation.tracking import CameraPrediction, FrameObservations, MarkerTrack
 # the status claims TRACKING.
 MIN_UPDATE_POINTS = 2
 
+# Re-acquiring a LOST track around its last pose needs >= 2 markers seen in both images: each passed the
+# epipolar test, and their 4 image points leave a testable chi-square (2 dof: the chord between them must
+# be the model's). One marker would only say where the needle is, not that it is this needle.
+MIN_REACQUIRE_STEREO_MARKERS = 2
+
 _COUNTER_NAMES = frozenset(f.name for f in dataclasses.fields(TrackerCounters))
 
 
@@ -85,6 +92,7 @@ class NeedlePipeline:
                                     config.tracker.max_iterations, config.tracker.alternative_tilt)
         self._counts: Counter[str] = Counter()
         self._t: float | None = None
+        self._reacquiring = False  # LOST, but the filter still predicts from its last pose (`_reacquire`)
 
     @classmethod
     def from_files(cls, rig_path: str | Path, needle_path: str | Path = DEFAULT_NEEDLE_CONFIG,
@@ -100,6 +108,7 @@ class NeedlePipeline:
 
     def reset(self) -> None:
         """Forget the needle (the next frame re-initialises); counters are kept."""
+        self._reacquiring = False
         self.filter.reset()
         self.stillness.reset()
         self.batch.reset()
@@ -130,10 +139,16 @@ class NeedlePipeline:
         kf = self.filter
         if kf.initialised:
             kf.predict(t)
-            if kf.status() is TrackStatus.LOST:
+            if kf.status() is TrackStatus.LOST and not self._reacquiring:
                 c["lost_events"] += 1
+                # Keep the filter's prediction for re-acquisition (`_reacquire`); the rest starts over.
+                self._reacquiring = True
+                self.stillness.reset()
+                self.batch.reset()
+            last = kf.last_update_time
+            if self._reacquiring and (last is None or t - last > self.config.filter.reacquire_timeout):
                 self.reset()
-        if kf.initialised:
+        if kf.initialised and not self._reacquiring:
             frame = observe(predict_markers(self.rig, self.model, kf.pose, kf.pose_covariance, self.config.tracker))
             c.update(frame.events)
             frame, update = self._track_update(frame)
@@ -141,10 +156,28 @@ class NeedlePipeline:
             frame = initialise()
             c.update(frame.events)
             update = self._initialise(t, frame)
+            if update is None and self._reacquiring:
+                frame, update = self._reacquire(observe, frame)
         status = kf.status()
         if status is TrackStatus.COASTING:
             c["coasting_frames"] += 1
         return self._estimate(t, status, frame, update)
+
+    def _reacquire(self, observe: Callable[[tuple[CameraPrediction, CameraPrediction]], FrameObservations],
+                   searched: FrameObservations) -> tuple[FrameObservations, UpdateInfo | None]:
+        """A LOST track whose full-image search found no marker triple (one marker under the jaws): search
+        around the filter's prediction from its last pose, and fuse the frame if >= 2 markers are seen in
+        stereo there (checked like a tracking frame); else keep the full-image search's frame."""
+        kf = self.filter
+        frame = observe(predict_markers(self.rig, self.model, kf.pose, kf.pose_covariance, self.config.tracker))
+        if sum(o.in_both for o in frame.observations) < MIN_REACQUIRE_STEREO_MARKERS:
+            return searched, None
+        self._counts.update(frame.events)
+        frame, update = self._track_update(frame)
+        if update is not None and update.accepted:
+            self._reacquiring = False
+            self._counts["reacquisitions"] += 1
+        return frame, update
 
     def _track_update(self, frame: FrameObservations) -> tuple[FrameObservations, UpdateInfo | None]:
         c = self._counts
@@ -213,6 +246,7 @@ class NeedlePipeline:
         m = best.measurement
         c["views_dropped_by_consistency"] += len(best.dropped)
         self.filter.initialise(t, m.T_ee_needle, m.covariance)
+        self._reacquiring = False
         self.stillness.reset()
         self.batch.reset()
         c["initialisations"] += 1
@@ -241,6 +275,13 @@ class NeedlePipeline:
                 self.batch.keep_since(t if start is None else start)
             if still:
                 fit = self.batch.estimate(T)
+                if fit is not None and fit.chi2 > self.measurer.chi2_limit(fit.dof):
+                    # One still pose does not explain the resting frames: the needle moved below the
+                    # stillness speed (a nudge, e.g. by the closing jaws). Neither use nor re-seed from
+                    # it; restart the batch from this frame (the filter's pose stands meanwhile).
+                    self._counts["batch_restarts"] += 1
+                    self.batch.keep_since(t)
+                    fit = None
                 if fit is not None and fit.covariance is not None:
                     _, _, d2 = kf.innovation(fit.T_ee_needle, fit.covariance)
                     if d2 > kf.gate_threshold:

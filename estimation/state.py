@@ -201,8 +201,10 @@ class TrackerCounters:
     measurements_accepted: int = 0
     measurements_gated: int = 0  # frames whose points the filter's Mahalanobis gate rejected
     mirror_flips: int = 0  # still-pose batch fits that chose the mirrored tilt and re-seeded the filter
+    batch_restarts: int = 0  # still-pose batches that failed their chi-square (the needle moved): restarted
     coasting_frames: int = 0
     lost_events: int = 0  # transitions into LOST after having tracked
+    reacquisitions: int = 0  # LOST tracks picked up again from >= 2 markers in stereo near the last pose
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -81,14 +81,20 @@ def _draw_needle(img: NDArray[np.uint8], camera: CameraIntrinsics, T_cam_needle:
     thick = max(1, round(camera.fx * model.wire_diameter / float(np.mean(p_arc[:, 2]))))
     cv2.polylines(img, [_pts(uv)], False, WIRE_BGR, thick, cv2.LINE_AA, _SHIFT)
     for m in range(3):
-        # The band as the silhouette of a painted stretch of round wire, with square ends: the projected
-        # centre line offset to either side, in the image, by the projected wire radius.
         a0, a1 = model.band_angles(m)
-        p = frames.apply(T_cam_needle, model.points_at(np.linspace(a0, a1, 24)))
+        if model.band_diameter > 0.0:
+            # A sleeve: a straight tube centred on the arc at the marker (its ends just outside the arc),
+            # drawn as its silhouette seen side-on, a rectangle of the band's width.
+            half = 0.5 * (a1 - a0)
+            p = frames.apply(T_cam_needle, model.points_at(np.array([a0, a1])) / np.cos(half))
+        else:
+            # Painted on the wire: the projected centre line of the band offset to either side, in the
+            # image, by the projected band radius, with square ends.
+            p = frames.apply(T_cam_needle, model.points_at(np.linspace(a0, a1, 24)))
         uvc = camera.project(p)
         tan = np.gradient(uvc, axis=0)
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1) / np.linalg.norm(tan, axis=1, keepdims=True)
-        off = nrm * (0.5 * camera.fx * model.wire_diameter / p[:, 2:3])
+        off = nrm * (0.5 * camera.fx * model.band_width / p[:, 2:3])
         uvb = np.vstack([uvc + off, (uvc - off)[::-1]])
         cv2.fillPoly(img, [_pts(uvb)], MARKER_BGR, cv2.LINE_AA, _SHIFT)
 
@@ -235,7 +241,7 @@ def project_detections(rig: StereoRig, model: NeedleModel, T_ee_needle: NDArray[
         hide: views to leave out, as (camera 0 = left / 1 = right, marker 0 tail / 1 middle / 2 tip).
         extra: spurious blobs to add, as (camera, u, v) [px], with the area of a marker.
     Returns:
-        (left, right) detection lists; areas are the projected band length times the wire width.
+        (left, right) detection lists; areas are the projected band length times the band's width.
     """
     g = rng if rng is not None else np.random.default_rng()
     pm = frames.apply(T_ee_needle, model.marker_points)
@@ -245,7 +251,7 @@ def project_detections(rig: StereoRig, model: NeedleModel, T_ee_needle: NDArray[
         p = frames.apply(T, pm)
         uv = cam.project(p) + g.normal(0.0, sigma_px, (3, 2))
         e = cam.project(frames.apply(T, ends)).reshape(3, 2, 2)
-        width = cam.fx * model.wire_diameter / p[:, 2]
+        width = cam.fx * model.band_width / p[:, 2]
         area = np.maximum(np.linalg.norm(e[:, 1] - e[:, 0], axis=1), width) * width
         for i in range(3):
             if (ci, i) in hide:

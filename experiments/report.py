@@ -146,6 +146,11 @@ def _paper_rows(paper: dict[str, Any]) -> list[tuple[str, str, Callable[[dict[st
         rows.append((f"{cls.replace('_', ' ')} / trials", paper_cell,
                      lambda b, key=key: _count(b.get(key), b.get("n_trials")),
                      "paper: §IV-B, 40 trials" if paper_key is not None else "ours only"))
+    rows.append(("task completed / trials", NO_PAPER, lambda b: _count(b.get("n_task_completed"), b.get("n_trials")),
+                 "ours: the task's own check (the needle seen to follow the 10 mm lift) passed and the arm got home"))
+    rows.append(("held but not verified / trials", NO_PAPER,
+                 lambda b: _count(b.get("n_held_not_verified"), b.get("n_trials")),
+                 "ours: held by ground truth, yet the vision check did not confirm it (a false alarm of VERIFY)"))
     rows.append(("success rate, 95 % interval", NO_PAPER, lambda b: _wilson(b.get("n_success"), b.get("n_trials")),
                  "ours: Wilson score interval of the success count"))
     rows.append(("mean tool-tip error [mm]", _num(_get(paper, "table1", "mean_error_mm")),
@@ -167,6 +172,8 @@ def _paper_rows(paper: dict[str, Any]) -> list[tuple[str, str, Callable[[dict[st
                  "sim time, trials that verified a grasp"))
     rows.append(("tracking rate [fps]", _num(paper.get("tracking_fps")), lambda b: _num(b.get("tracking_fps")),
                  "paper: STRUCK tracker on the 25 fps endoscope stream; ours: the run's `tracking_fps`"))
+    rows.append(("wall time per trial, mean [s]", NO_PAPER, lambda b: _num(_get(b, "wall_time_s", "mean")),
+                 "ours: one worker's wall time for one trial (rendering, estimation, control, physics)"))
     return rows + _calibration_rows(paper)
 
 

@@ -61,6 +61,9 @@ from sim_bridge.world import SimWorld
 
 Array = NDArray[np.float64]
 
+# A painted band may be this much thicker than the wire [m]: a straight band must cover the curved wire
+# (2 x the 0.09 mm sagitta of a 3 mm band on a 12 mm radius) plus the paint.
+PAINTED_BAND_EXTRA_M = 0.00025
 # Log the true tip and needle every this many control ticks: 50 Hz at 500 Hz, enough for the plots.
 LOG_EVERY_TICKS = 10
 
@@ -128,6 +131,14 @@ def sim_config_for(model: NeedleModel, path: str) -> SimConfig:
     if not math.isclose(n.markers.length, model.band_length, rel_tol=1e-9):
         raise ConfigError("sim_config.needle.markers.length", n.markers.length,
                           f"configs/needle.yaml's band_length {model.band_length}")
+    # The bands' thickness sets the blob areas the tracker expects: painted (band_diameter 0) allows a band
+    # up to PAINTED_BAND_EXTRA_M thicker than the wire, a sleeve must match band_diameter.
+    lo, hi = ((model.wire_diameter, model.wire_diameter + PAINTED_BAND_EXTRA_M) if model.band_diameter == 0.0
+              else (model.band_diameter * (1 - 1e-9), model.band_diameter * (1 + 1e-9)))
+    if not lo <= n.markers.diameter <= hi:
+        raise ConfigError("sim_config.needle.markers.diameter", n.markers.diameter,
+                          f"[{lo:.6g}, {hi:.6g}] m: the bands of configs/needle.yaml (band_diameter "
+                          f"{model.band_diameter:g}, wire {model.wire_diameter:g})")
     return cfg
 
 

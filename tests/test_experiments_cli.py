@@ -72,3 +72,28 @@ def test_python_dash_m_is_the_same_entry_point() -> None:
                          check=True, cwd=REPO)
     assert "needle-pickup" in out.stdout
     assert "run" in out.stdout
+
+
+def test_report_rebuilds_summary_and_report_from_the_trials_alone(tmp_path: Path) -> None:
+    from experiments.config import as_dict
+    from experiments.trial import TrialConfig
+
+    cfg = build(TrialConfig, read_yaml(REPO / "configs" / "approach_grasp_40.yaml"))
+    (tmp_path / "config_resolved.json").write_text(json.dumps(as_dict(cfg)))
+    records = [{"trial": i, "controller": "mpc", "outcome": outcome, "held": outcome == "success",
+                "task_completed": outcome == "success", "tip_error_mm": 1.0 + i, "tip_error_ws_mm": [1.0 + i, 0.0, 0.0],
+                "task_time_s": 4.0, "end_reason": "scripted", "calibration": {}}
+               for i, outcome in enumerate(["success", "success", "miss"])]
+    (tmp_path / "trials.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    assert main(["report", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert (summary["n_trials"], summary["n_success"], summary["n_miss"]) == (3, 2, 1)
+    assert summary["tip_error_mm"]["mean"] == pytest.approx(2.0)
+    report = (tmp_path / "report.md").read_text()
+    assert "| success / trials | 32 / 40 (80.0 %) | 2 / 3 (66.7 %)" in report
+    assert (tmp_path / "fig_tip_error_per_axis.png").is_file()
+
+
+def test_report_of_a_folder_without_a_run_is_a_typed_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["report", str(tmp_path)]) == 2
+    assert "config_resolved.json" in capsys.readouterr().err

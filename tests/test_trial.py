@@ -61,7 +61,7 @@ def test_sim_markers_paint_the_estimators_needle() -> None:
 
 
 def test_a_sim_needle_unlike_the_estimators_is_refused(tmp_path: Path) -> None:
-    """The shipped sim configs paint configs/needle.yaml's bands; a different layout is a named error."""
+    """The shipped sim configs paint configs/needle.yaml's bands; another layout or thickness is a named error."""
     model = NeedleModel.from_yaml()
     for name in ("sim_default.yaml", "sim_gap.yaml"):
         sim_config_for(model, name)  # agrees: no error
@@ -71,6 +71,11 @@ def test_a_sim_needle_unlike_the_estimators_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as info:
         sim_config_for(model, str(bad))
     assert info.value.key_path == "sim_config.needle.markers.arc_fractions_from_tip"
+    thick = tmp_path / "sim_thick.yaml"  # 1.4 mm sleeves: blobs ~1.8x the painted bands the tracker expects
+    thick.write_text(re.sub(r"\n    diameter: 0.0010", "\n    diameter: 0.0014", text))
+    with pytest.raises(ConfigError) as info:
+        sim_config_for(model, str(thick))
+    assert info.value.key_path == "sim_config.needle.markers.diameter"
 
 
 @pytest.mark.parametrize("flip", ["none", "rows", "cols", "both"])

@@ -225,7 +225,7 @@ def test_filter_config_is_validated() -> None:
     from estimation.errors import ConfigError
 
     good = {"accel_psd": 1e-3, "angular_accel_psd": 1.0, "gate_probability": 0.9999, "lost_timeout": 0.5,
-            "initial_velocity_std": 0.05, "initial_angular_velocity_std": 1.0}
+            "reacquire_timeout": 3.0, "initial_velocity_std": 0.05, "initial_angular_velocity_std": 1.0}
     assert load_section(FilterConfig, good, "filter").lost_timeout == 0.5
     with pytest.raises(ConfigError, match=r"filter.lost_timeout.*\(0, 60\] s"):
         load_section(FilterConfig, {**good, "lost_timeout": -1.0}, "filter")

@@ -40,7 +40,7 @@ def test_model_geometry(model: NeedleModel) -> None:
 
 def test_model_config_errors_name_the_key() -> None:
     good = {"radius": 0.012, "wire_diameter": 0.0008, "arc_span": 3.14159, "marker_arc": [0.3, 1.4, 2.9],
-            "band_length": 0.003}
+            "band_length": 0.003, "band_diameter": 0.0}
     with pytest.raises(ConfigError, match=r"needle\.radius"):
         NeedleModel.from_dict({**good, "radius": -1.0})
     with pytest.raises(ConfigError, match=r"needle\.marker_arc"):
@@ -49,6 +49,20 @@ def test_model_config_errors_name_the_key() -> None:
         NeedleModel.from_dict({k: v for k, v in good.items() if k != "band_length"})
     with pytest.raises(ConfigError, match=r"needle\.colour"):
         NeedleModel.from_dict({**good, "colour": "green"})
+    # A band is painted (0) or a sleeve at least as thick as the wire and thinner than the needle's radius.
+    for bad in (0.0005, 0.012, -0.001):
+        with pytest.raises(ConfigError, match=r"band_diameter"):
+            NeedleModel.from_dict({**good, "band_diameter": bad})
+
+
+def test_band_width_is_the_wire_for_painted_bands_and_the_sleeve_otherwise() -> None:
+    good = {"radius": 0.012, "wire_diameter": 0.0008, "arc_span": 3.14159, "marker_arc": [0.3, 1.4, 2.9],
+            "band_length": 0.003, "band_diameter": 0.0}
+    assert NeedleModel.from_dict(good).band_width == 0.0008
+    sleeve = NeedleModel.from_dict({**good, "band_diameter": 0.0014})
+    assert sleeve.band_width == 0.0014
+    # Straight sleeves tangent to the arc at their midpoint: their centroids lie on the arc.
+    np.testing.assert_allclose(np.linalg.norm(sleeve.marker_points, axis=1), 0.012)
 
 
 def test_circumcircle_and_pose_noise_free(model: NeedleModel) -> None:

@@ -234,3 +234,58 @@ def test_wrong_blob_inside_a_gate_is_caught_by_the_consistency_test(rig: StereoR
     assert est.update.accepted
     e, _ = _errors(est, T)
     assert np.linalg.norm(e) < 5e-4
+
+
+@pytest.mark.parametrize("reacquire_timeout", [3.0, 0.0])
+def test_lost_track_is_reacquired_from_two_markers(rig: StereoRig, model: NeedleModel, config: EstimationConfig,
+                                                   reacquire_timeout: float) -> None:
+    """A needle LOST while one marker is hidden (under the jaws) comes back from the other two in stereo."""
+    import dataclasses
+
+    cfg = dataclasses.replace(config, filter=dataclasses.replace(config.filter, reacquire_timeout=reacquire_timeout))
+    rng = np.random.default_rng(11)
+    T = facing_pose(rng)
+    pipe = NeedlePipeline(rig, model, cfg)
+    statuses = []
+    for k in range(45):
+        if k < 10:
+            hide: tuple[tuple[int, int], ...] = ()
+        elif k < 25:  # 0.6 s with nothing seen: LOST after 0.5 s
+            hide = tuple((c, m) for c in (0, 1) for m in range(3))
+        else:  # then the tail and tip only: the full-image search needs three markers
+            hide = ((0, 1), (1, 1))
+        est = pipe.process_detections(*project_detections(rig, model, T, rng=rng, hide=hide), k * DT)
+        statuses.append(est.status)
+    assert statuses[24] is TrackStatus.LOST
+    assert est.counters.lost_events == 1
+    assert est.counters.initialisations == 1
+    if reacquire_timeout == 0.0:
+        assert statuses[25:] == [TrackStatus.LOST] * 20
+        assert est.counters.reacquisitions == 0
+        return
+    assert statuses[25:] == [TrackStatus.TRACKING] * 20
+    assert est.counters.reacquisitions == 1
+    e, _ = _errors(est, T)
+    assert np.linalg.norm(e) < 2e-3
+    assert est.observations[MarkerId.TIP].in_both
+    assert est.observations[MarkerId.TAIL].in_both
+
+
+def test_a_nudged_still_needle_restarts_the_batch(rig: StereoRig, model: NeedleModel, config: EstimationConfig) -> None:
+    """A still needle nudged 0.3 mm (the jaws closing on it), too little to count as motion: the still-pose
+    batch no longer fits one pose; it restarts instead of re-seeding the filter at a pose between the two."""
+    rng = np.random.default_rng(12)
+    T0 = facing_pose(rng)
+    T1 = T0.copy()
+    T1[:3, 3] += np.array([3e-4, 0.0, 0.0])
+    pipe = NeedlePipeline(rig, model, config)
+    for k in range(80):
+        T = T0 if k < 40 else T1
+        est = pipe.process_detections(*project_detections(rig, model, T, rng=rng), k * DT)
+        if k == 39:
+            assert est.still
+            assert est.counters.batch_restarts == 0
+    assert est.counters.batch_restarts >= 1
+    assert est.counters.mirror_flips == 0
+    e, _ = _errors(est, T1)
+    assert np.linalg.norm(e) < 1.5e-4

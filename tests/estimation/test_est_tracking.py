@@ -146,3 +146,49 @@ def test_gate_keeps_a_blob_far_from_its_prediction_out(tracker: MarkerTracker, r
     fr = tracker.associate(left, right, pred)
     assert fr.observations[MarkerId.TAIL].left_status is ViewStatus.HIDDEN
     assert fr.events["spurious_blobs"] == 1
+
+
+def test_area_tests_allow_for_an_uncertain_band_orientation(rig: StereoRig, model: NeedleModel,
+                                                            config: EstimationConfig) -> None:
+    # Bands painted on the 0.8 mm wire: 3 mm long, a band seen side-on is 3.75x the area of one seen end-on.
+    painted = dataclasses.replace(model, band_diameter=0.0)
+    tracker = MarkerTracker(rig, painted, config.detector, config.tracker)
+    face_on = frames.transform(frames.so3_exp(np.array([np.pi, 0.0, 0.0])), np.array([0.0, 0.0, 0.12]))
+    # Predicted: turned 1.3 rad about the radius through the middle marker (60 deg of arc from x), so that
+    # the middle band points nearly along the line of sight; seen: face-on, the band side-on.
+    radial = np.array([np.cos(np.pi / 3.0), np.sin(np.pi / 3.0), 0.0])
+    turned = frames.transform(face_on[:3, :3] @ frames.so3_exp(1.3 * radial), face_on[:3, 3])
+    seen = project_detections(rig, painted, face_on, sigma_px=0.0)
+    tight = _prediction(rig, painted, config, turned)  # orientation known to 2 mrad
+    mid = [min(seen[ci], key=lambda d: np.hypot(d.u - tight[ci].uv[1, 0], d.v - tight[ci].uv[1, 1]))
+           for ci in (0, 1)]
+    # Centroids at the predicted places: only the areas differ.
+    dets = [[dataclasses.replace(mid[ci], u=float(tight[ci].uv[1, 0]), v=float(tight[ci].uv[1, 1]))] for ci in (0, 1)]
+    assert dets[0][0].area > config.tracker.merged_area_ratio * tight[0].area_hi[1]  # the set-up is a test
+    fr = tracker.associate(dets[0], dets[1], tight)
+    assert fr.observations[MarkerId.MIDDLE].left_status is ViewStatus.MERGED
+    # Orientation uncertain by 1 rad (two markers seen, or a fast turn): the same blob is plausible, SEEN.
+    loose = _prediction(rig, painted, config, turned, sigma=(2e-4, 1.0))
+    assert np.all(loose[0].area_hi >= tight[0].area_hi)
+    assert np.all(loose[0].extent >= tight[0].extent)
+    fr = tracker.associate(dets[0], dets[1], loose)
+    assert fr.observations[MarkerId.MIDDLE].left_status is ViewStatus.SEEN
+    for p in (tight[0], loose[0]):
+        assert np.all(p.area_lo <= p.area)
+        assert np.all(p.area <= p.area_hi)
+
+
+def test_predicted_area_matches_a_rendered_band(rig: StereoRig, model: NeedleModel, config: EstimationConfig) -> None:
+    """The predictor and the renderer use the same band width (`NeedleModel.band_width`)."""
+    from estimation.markers import MarkerDetector
+    from estimation.synthetic import render_stereo, tissue_background
+
+    rng = np.random.default_rng(7)
+    T = facing_pose(rng, tilt_std=0.2)
+    bg = (tissue_background(640, 480, rng), tissue_background(640, 480, rng))
+    left, _ = render_stereo(rig, model, T, bg, rng=rng)
+    blobs = MarkerDetector(config.detector).detect(left)
+    pred = _prediction(rig, model, config, T)[0]
+    for i in range(3):
+        b = min(blobs, key=lambda d: np.hypot(d.u - pred.uv[i, 0], d.v - pred.uv[i, 1]))
+        assert 0.7 * pred.area[i] < b.area < 1.5 * pred.area[i]
