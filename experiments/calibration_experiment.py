@@ -54,7 +54,7 @@ from experiments.config import as_dict
 from experiments.environment import environment
 from experiments.kinematics_dry_run import PAPER_REFERENCE
 from experiments.report import load_paper_reference, write_report
-from experiments.results import CONFIG_FILE, SUMMARY_FILE, write_json
+from experiments.results import SUMMARY_FILE, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.stats import printable
 from planner.errors import ConfigError, PlannerError
@@ -375,7 +375,7 @@ def run(cfg: CalibrationExperimentConfig, out: Path, options: RunOptions) -> dic
     wall0 = time.perf_counter()
     paper = paper_calibration_mm()
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / CONFIG_FILE, as_dict(cfg))
+    write_config(out, as_dict(cfg))
     with SimWorld(load_sim_config(cfg.sim_config)) as world:
         psm = PSM(world.params)
         # Stereo + T_ws_ee exactly as the pick-up trial does; its T_rc_ws is not used ("ground_truth" only

@@ -10,7 +10,7 @@ from pathlib import Path
 from experiments import bench, calibration_experiment, kinematics_dry_run, path_planning, report, robustness, trial
 from experiments.config import apply_overrides, build, read_yaml
 from experiments.environment import environment
-from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_records, write_json
+from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_config, read_records, write_json
 from experiments.runner import Interrupted, RunOptions
 from planner.errors import ConfigError, PlannerError
 
@@ -94,7 +94,7 @@ def _report(run_dir: Path) -> int:
         config_path = run_dir / CONFIG_FILE
         if not config_path.is_file():
             raise ConfigError(str(config_path), None, "the resolved config of a run (run it first)")
-        config = json.loads(config_path.read_text())
+        config = read_config(run_dir)
         job = config.get("job")
         if job not in REBUILDERS:
             raise ConfigError(f"{config_path}: job", job,

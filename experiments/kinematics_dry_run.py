@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from experiments.config import as_dict
-from experiments.results import CONFIG_FILE, SUMMARY_FILE, TrialLog, write_json
+from experiments.results import SUMMARY_FILE, TrialLog, write_config, write_json
 from experiments.runner import RunOptions
 from planner.frames import transform
 from planner.ik import analytic_ik, dls_ik
@@ -154,7 +154,7 @@ def run(cfg: DryRunConfig, out: Path, options: RunOptions) -> dict[str, Any]:
     planner = TrajectoryPlanner(MotionLimits.for_psm(psm))
     goals = table1_ideal_m()
     log = TrialLog(out, options.resume)
-    write_json(out / CONFIG_FILE, as_dict(cfg))
+    write_config(out, as_dict(cfg))
     tips_by_trial: dict[int, np.ndarray] = {}
     first_path: tuple[JointTrajectory, TrajectorySamples] | None = None
     for i in range(cfg.trials):

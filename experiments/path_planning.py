@@ -31,7 +31,7 @@ from experiments.config import as_dict
 from experiments.environment import environment
 from experiments.kinematics_dry_run import PAPER_REFERENCE
 from experiments.report import load_paper_reference, write_report
-from experiments.results import CONFIG_FILE, SUMMARY_FILE, TrialLog, write_json
+from experiments.results import SUMMARY_FILE, TrialLog, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.stats import printable, stats
 from planner.errors import ConfigError, PlannerError
@@ -240,7 +240,7 @@ def run(cfg: PathPlanningConfig, out: Path, options: RunOptions) -> dict[str, An
     table = Table1.load()
     sim_cfg = load_sim_config(cfg.sim_config)
     log = TrialLog(out, options.resume)
-    write_json(out / CONFIG_FILE, as_dict(cfg))
+    write_config(out, as_dict(cfg))
     indices = list(range(cfg.trials)) + ([cfg.trials] if cfg.row5_typo_check else [])
     todo = [i for i in indices if i not in log.done]
     if todo:

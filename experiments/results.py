@@ -11,8 +11,10 @@ from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 TRIALS_FILE = "trials.jsonl"
-CONFIG_FILE = "config_resolved.json"
+CONFIG_FILE = "config.yaml"  # the resolved config of the run (defaults filled in)
 SUMMARY_FILE = "summary.json"
 ENVIRONMENT_FILE = "environment.json"  # machine, versions and commit of the run (for rebuilt reports)
 
@@ -63,6 +65,20 @@ def read_records(run_dir: Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             break
     return records
+
+
+def write_config(run_dir: Path, config: dict[str, Any]) -> None:
+    """The resolved config as YAML in `run_dir` (`CONFIG_FILE`); tuples become lists."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir / (CONFIG_FILE + ".tmp")
+    tmp.write_text(yaml.safe_dump(json.loads(json.dumps(config)), sort_keys=False))
+    tmp.replace(run_dir / CONFIG_FILE)
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    """The resolved config a run saved (`write_config`)."""
+    doc = yaml.safe_load((run_dir / CONFIG_FILE).read_text())
+    return doc if isinstance(doc, dict) else {}
 
 
 def write_json(path: Path, data: Any) -> None:

@@ -32,7 +32,7 @@ from experiments.calibration import Calibration
 from experiments.config import as_dict, build, read_yaml
 from experiments.environment import environment
 from experiments.report import load_paper_reference
-from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_records, write_json
+from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, read_records, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.trial import TrialConfig, prepare_sim, run_on, summarise
 from planner.errors import ConfigError
@@ -144,7 +144,7 @@ def run(cfg: RobustnessConfig, out: Path, options: RunOptions) -> dict[str, Any]
     base = _base_trial_config(cfg)
     sim0 = prepare_sim(base)
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / CONFIG_FILE, as_dict(cfg))
+    write_config(out, as_dict(cfg))
     rows: dict[str, list[dict[str, Any]]] = {}
     for name, values in cfg.sweeps.items():
         factor = FACTORS[name]

@@ -42,7 +42,7 @@ from experiments.calibration import Calibration, CalibrationConfig, calibrate, r
 from experiments.config import as_dict
 from experiments.environment import environment
 from experiments.report import load_paper_reference, write_report
-from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, TrialLog, write_json
+from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, TrialLog, write_config, write_json
 from experiments.runner import Progress, RunOptions, execute
 from experiments.servo_metrics import CommandStream, ServoRecorder, servo_metrics
 from experiments.stats import printable, stats
@@ -599,7 +599,7 @@ def run_on(cfg: TrialConfig, sim_cfg: SimConfig, out: Path, options: RunOptions,
     `perturb`, if given, alters the calibration the pipeline uses (the robustness sweep's calibration
     error), never the simulator."""
     log = TrialLog(out, options.resume, key=record_key)
-    write_json(out / CONFIG_FILE, as_dict(cfg))
+    write_config(out, as_dict(cfg))
     keys = [(i, c) for i in range(cfg.trials) for c in controllers_of(cfg) if (i, c) not in log.done]
     progress = Progress(cfg.trials * len(controllers_of(cfg)), len(log.records), _describe)
     if keys:

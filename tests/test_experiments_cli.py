@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from experiments.cli import main
 from experiments.config import apply_overrides, build, read_yaml
@@ -26,7 +27,7 @@ def test_default_job_writes_results_and_picture(tmp_path: Path) -> None:
     assert summary["trials"] == 3
     assert summary["tip_error_at_grasp_mm"]["max"] < 1e-3
     assert summary["peak_velocity_fraction"]["max"] <= 1.0
-    assert json.loads((tmp_path / "config_resolved.json").read_text())["trials"] == 3
+    assert yaml.safe_load((tmp_path / "config.yaml").read_text())["trials"] == 3
     assert (tmp_path / "dry_run.png").stat().st_size > 10_000
 
 
@@ -76,10 +77,11 @@ def test_python_dash_m_is_the_same_entry_point() -> None:
 
 def test_report_rebuilds_summary_and_report_from_the_trials_alone(tmp_path: Path) -> None:
     from experiments.config import as_dict
+    from experiments.results import write_config
     from experiments.trial import TrialConfig
 
     cfg = build(TrialConfig, read_yaml(REPO / "configs" / "approach_grasp_40.yaml"))
-    (tmp_path / "config_resolved.json").write_text(json.dumps(as_dict(cfg)))
+    write_config(tmp_path, as_dict(cfg))
     records = [{"trial": i, "controller": "mpc", "outcome": outcome, "held": outcome == "success",
                 "task_completed": outcome == "success", "tip_error_mm": 1.0 + i, "tip_error_ws_mm": [1.0 + i, 0.0, 0.0],
                 "task_time_s": 4.0, "end_reason": "scripted", "calibration": {}}
@@ -96,4 +98,4 @@ def test_report_rebuilds_summary_and_report_from_the_trials_alone(tmp_path: Path
 
 def test_report_of_a_folder_without_a_run_is_a_typed_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["report", str(tmp_path)]) == 2
-    assert "config_resolved.json" in capsys.readouterr().err
+    assert "config.yaml" in capsys.readouterr().err
