@@ -23,6 +23,7 @@ import numpy as np
 
 from experiments.bench_item import UNIT_SCALE, Item, time_item
 from experiments.environment import git_commit, machine_info, versions
+from experiments.paper import load_paper_reference
 from experiments.results import write_json
 from planner.casadi_fk import fk_function
 from planner.ik import analytic_ik, dls_ik
@@ -174,7 +175,6 @@ ITEM_NAMES = ("fk_numpy", "fk_casadi", "fk_pinocchio", "jacobian_numpy", "jacobi
               "control_step", "grasp_plan", "perception_640x480", "perception_1280x1024",
               "marker_detection_640x480", "triangulation_3pts", "kf_step", "sim_step", "stereo_render_640x480",
               "whole_trial")
-PAPER_REFERENCE = Path(__file__).resolve().parent.parent / "configs" / "paper_reference.yaml"
 QUICK_FRAMES, FULL_FRAMES = 25, 100  # rendered 25 Hz frames: 1 s (--quick) or the 4 s sequence
 QUICK_RENDERS, FULL_RENDERS = 10, 50  # timed sim stereo renders (~0.1-0.3 s each on llvmpipe)
 QUICK_MIL_FRAMES = 6  # --quick: MIL's 6 boxes take ~0.3-0.8 s per frame on this machine
@@ -214,7 +214,6 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
     from experiments.bench_simulator import simulator_items
     from experiments.bench_tracker import tracker_comparison
     from experiments.bench_trial import whole_trial
-    from experiments.config import read_yaml
 
     unknown = sorted(set(cfg.targets) - set(ITEM_NAMES))
     if unknown:
@@ -261,7 +260,7 @@ def run(cfg: BenchConfig, out: Path, quick: bool) -> dict[str, Any]:
     missing = set(ITEM_NAMES) ^ set(results)
     if missing:
         raise RuntimeError(f"bench items out of sync with ITEM_NAMES: {sorted(missing)}")
-    paper = read_yaml(PAPER_REFERENCE)
+    paper = load_paper_reference()
     report = {"items": results, "comparisons": comparisons,
               "paper": {"tracking_fps": paper["tracking_fps"], "task_time_s": paper["task_time_s"],
                         "source": "configs/paper_reference.yaml (D'Ettorre et al., ISMR 2018, real dVRK)"},
@@ -319,9 +318,7 @@ def _paper_lines(report: dict[str, Any]) -> list[str]:
     """Our perception rate and whole-trial task time beside the paper's 8 fps and 8 s."""
     paper = report.get("paper")
     if paper is None:
-        from experiments.config import read_yaml
-
-        paper = read_yaml(PAPER_REFERENCE)
+        paper = load_paper_reference()
     items = report["items"]
     perc, trial = items.get("perception_640x480"), items.get("whole_trial")
     ours_rate = "not measured"

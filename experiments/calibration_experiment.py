@@ -33,7 +33,6 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -46,14 +45,15 @@ from experiments.calibration import (
     CalibrationConfig,
     calibrate,
     reorder_board_corners,
+    rotation_angle_deg,
     settle,
     touch_corner,
     touch_corners_ws,
 )
 from experiments.config import as_dict
 from experiments.environment import environment
-from experiments.kinematics_dry_run import PAPER_REFERENCE
-from experiments.report import load_paper_reference, write_report
+from experiments.paper import load_paper_reference
+from experiments.report import write_report
 from experiments.results import SUMMARY_FILE, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.stats import printable
@@ -182,10 +182,6 @@ def homography_inliers(board_xy: Array, uv: Array, threshold_px: float) -> NDArr
     return keep
 
 
-def rotation_deg(R: Array) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(R)) - 1.0)))))
-
-
 # ------------------------------------------------------------------------------------------ stages
 
 
@@ -206,7 +202,7 @@ def stereo_figures(world: SimWorld, rig: EstimatedRig) -> dict[str, Any]:
     out["baseline_true_mm"] = true.baseline * 1e3
     out["baseline_error_mm"] = (rig.baseline - true.baseline) * 1e3
     # True T_er_ee: the right camera sits `baseline` along the left's +x, axes parallel.
-    out["T_er_ee_rotation_error_deg"] = rotation_deg(rig.T_er_ee[:3, :3])
+    out["T_er_ee_rotation_error_deg"] = rotation_angle_deg(rig.T_er_ee[:3, :3])
     return out
 
 
@@ -295,7 +291,7 @@ def touch_figures(world: SimWorld, psm: PSM, cfg: CalibrationExperimentConfig) -
         "skipped_unreachable": skipped,
         "operator_placement_error_mm": err_stats(np.linalg.norm(P_true - P_ws, axis=1)),
         "vs_true_T_rc_ws_over_patch_mm": err_stats(np.linalg.norm(patch, axis=1)),
-        "T_rc_ws_rotation_error_deg": rotation_deg(T_rc_ws[:3, :3].T @ T_true[:3, :3]),
+        "T_rc_ws_rotation_error_deg": rotation_angle_deg(T_rc_ws[:3, :3].T @ T_true[:3, :3]),
     }
 
 
@@ -366,8 +362,8 @@ def plane_scan(world: SimWorld, psm: PSM, T_rc_ws: Array, cfg: CalibrationExperi
 # ------------------------------------------------------------------------------------------ run
 
 
-def paper_calibration_mm(path: Path = PAPER_REFERENCE) -> dict[str, float]:
-    return {k: float(v) for k, v in yaml.safe_load(path.read_text())["calibration_mm"].items()}
+def paper_calibration_mm() -> dict[str, float]:
+    return {k: float(v) for k, v in load_paper_reference()["calibration_mm"].items()}
 
 
 def run(cfg: CalibrationExperimentConfig, out: Path, options: RunOptions) -> dict[str, Any]:

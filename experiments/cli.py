@@ -10,6 +10,7 @@ from pathlib import Path
 from experiments import bench, calibration_experiment, kinematics_dry_run, path_planning, report, robustness, trial
 from experiments.config import apply_overrides, build, read_yaml
 from experiments.environment import environment
+from experiments.paper import load_paper_reference
 from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_config, read_records, write_json
 from experiments.runner import Interrupted, RunOptions
 from planner.errors import ConfigError, PlannerError
@@ -105,7 +106,7 @@ def _report(run_dir: Path) -> int:
         write_json(run_dir / SUMMARY_FILE, summary)
         env_path = run_dir / ENVIRONMENT_FILE  # the run's own environment; today's if the run predates it
         env = json.loads(env_path.read_text()) if env_path.is_file() else environment()
-        path = report.write_report(run_dir, summary, records, config, report.load_paper_reference(), env)
+        path = report.write_report(run_dir, summary, records, config, load_paper_reference(), env)
     except PlannerError as exc:
         print(f"needle-pickup: error: {exc}", file=sys.stderr)
         return 2

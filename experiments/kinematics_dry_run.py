@@ -15,18 +15,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 
 from experiments.config import as_dict
+from experiments.paper import Table1, grasp_path_poses
 from experiments.results import SUMMARY_FILE, TrialLog, write_config, write_json
 from experiments.runner import RunOptions
-from planner.frames import transform
 from planner.ik import analytic_ik, dls_ik
 from planner.kinematics import PSM
-from planner.psm_params import CONFIG_DIR
 from planner.trajectory import JointTrajectory, MotionLimits, TrajectoryPlanner, TrajectorySamples
-
-PAPER_REFERENCE = CONFIG_DIR / "paper_reference.yaml"
 
 
 @dataclass(frozen=True)
@@ -41,17 +37,10 @@ class DryRunConfig:
     dls_seed_noise_rad: float = field(default=0.1, metadata={"range": (0.0, 0.5)})
 
 
-def table1_ideal_m() -> np.ndarray:
-    doc = yaml.safe_load(PAPER_REFERENCE.read_text())
-    return np.array(doc["table1"]["ideal_position_mm"], dtype=float) / 1000.0
-
-
 def run_trial(psm: PSM, planner: TrajectoryPlanner, cfg: DryRunConfig, index: int, p_goal: np.ndarray,
               rng: np.random.Generator) -> tuple[dict[str, Any], np.ndarray, JointTrajectory, TrajectorySamples]:
     R_home = psm.fk(psm.q_home)[:3, :3]
-    T_grasp = transform(R_home, p_goal)
-    # Pre-grasp: backed off along the tool's approach axis (tip z) by pregrasp_backoff_m.
-    T_pre = transform(R_home, p_goal - cfg.pregrasp_backoff_m * R_home[:, 2])
+    T_pre, T_grasp = grasp_path_poses(R_home, p_goal, cfg.pregrasp_backoff_m)
 
     t0 = time.perf_counter()
     q_grasp = analytic_ik(psm, T_grasp)
@@ -152,7 +141,7 @@ def plot(path: Path, tips_by_trial: dict[int, np.ndarray], goals: np.ndarray, ps
 def run(cfg: DryRunConfig, out: Path, options: RunOptions) -> dict[str, Any]:
     psm = PSM.default()
     planner = TrajectoryPlanner(MotionLimits.for_psm(psm))
-    goals = table1_ideal_m()
+    goals = Table1.load().ideal
     log = TrialLog(out, options.resume)
     write_config(out, as_dict(cfg))
     tips_by_trial: dict[int, np.ndarray] = {}

@@ -23,19 +23,17 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from experiments.config import as_dict
 from experiments.environment import environment
-from experiments.kinematics_dry_run import PAPER_REFERENCE
-from experiments.report import load_paper_reference, write_report
+from experiments.paper import Table1, grasp_path_poses, load_paper_reference
+from experiments.report import write_report
 from experiments.results import SUMMARY_FILE, TrialLog, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.stats import printable, stats
 from planner.errors import ConfigError, PlannerError
-from planner.frames import transform
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
 from planner.trajectory import MotionLimits, TrajectoryPlanner
@@ -68,23 +66,6 @@ class PathPlanningConfig:
     needle: Literal["parked", "in_hand"] = "parked"
 
 
-@dataclass(frozen=True)
-class Table1:
-    """The paper's Table I [m] (/rc frame): ideal and reached positions (15, 3), errors (15,)."""
-
-    ideal: Array
-    reached: Array
-    error: Array
-    mean_error: float
-
-    @classmethod
-    def load(cls, path: Path = PAPER_REFERENCE) -> Table1:
-        t = yaml.safe_load(path.read_text())["table1"]
-        return cls(np.array(t["ideal_position_mm"], dtype=float) / 1e3,
-                   np.array(t["reached_position_mm"], dtype=float) / 1e3,
-                   np.array(t["error_mm"], dtype=float) / 1e3, float(t["mean_error_mm"]) / 1e3)
-
-
 def target_for(table: Table1, index: int, trials: int) -> tuple[int, str, Array]:
     """(Table I row 0-based, variant, ideal position [m]) of repetition `index`; index == trials is the
     extra row-5 typo check."""
@@ -112,9 +93,9 @@ def run_repetition(world: SimWorld, psm: PSM, planner: TrajectoryPlanner, cfg: P
         "paper_error_mm": float(table.error[row] * 1e3),
     }
     try:
-        q_grasp = analytic_ik(psm, transform(R_home, p_ideal))
-        # Pre-grasp: backed off along the tool's approach axis (tip z), as in the dry run.
-        q_pre = analytic_ik(psm, transform(R_home, p_ideal - cfg.pregrasp_backoff_m * R_home[:, 2]))
+        T_pre, T_grasp = grasp_path_poses(R_home, p_ideal, cfg.pregrasp_backoff_m)  # as in the dry run
+        q_grasp = analytic_ik(psm, T_grasp)
+        q_pre = analytic_ik(psm, T_pre)
     except PlannerError as exc:  # unreachable: recorded, not dropped
         record.update(reachable=False, error=f"{type(exc).__name__}: {exc}", wall_time_s=time.perf_counter() - wall0)
         return record

@@ -24,12 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from matplotlib.figure import Figure  # no pyplot: the Agg canvas, no global backend state
 from matplotlib.patches import Patch
 
 REPORT_FILE = "report.md"
-PAPER_REFERENCE = Path(__file__).resolve().parent.parent / "configs" / "paper_reference.yaml"
 NA = "n/a"  # a value our inputs do not hold
 NO_PAPER = "—"  # a quantity the paper gives no number for
 
@@ -53,12 +51,6 @@ SERVO_FIRST = ("tracking_rms_mm", "settle_time_s", "limit_violations", "clamps",
 Z95 = 1.959963984540054
 DPI = 100  # plots for a markdown page: ~1000 px wide at the figure sizes below
 MAX_ERROR_CHARS = 4000  # of an exception's text in the failures section (the full text is in trials.jsonl)
-
-
-def load_paper_reference(path: Path = PAPER_REFERENCE) -> dict[str, Any]:
-    """The paper's numbers (``configs/paper_reference.yaml``) as a dict, for `write_report`'s `paper`."""
-    doc = yaml.safe_load(Path(path).read_text())
-    return doc if isinstance(doc, dict) else {}
 
 
 def write_report(run_dir: Path, summary: dict[str, Any], records: list[dict[str, Any]], config: dict[str, Any],

@@ -31,7 +31,7 @@ import numpy as np
 from experiments.calibration import Calibration
 from experiments.config import as_dict, build, read_yaml
 from experiments.environment import environment
-from experiments.report import load_paper_reference
+from experiments.paper import load_paper_reference
 from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, read_records, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.trial import TrialConfig, prepare_sim, run_on, summarise

@@ -96,9 +96,7 @@ def limit_violations(psm: PSM, q: Array, dt: float) -> int:
     from the previous setpoint) the velocity limit."""
     if q.size == 0:
         return 0
-    lower = psm.lower.copy()
-    lower[psm.insertion_index] = max(lower[psm.insertion_index], psm.params.safety.min_insertion)
-    bad = np.any(q < lower - LIMIT_SLACK, axis=1) | np.any(q > psm.upper + LIMIT_SLACK, axis=1)
+    bad = np.any(q < psm.cartesian_lower - LIMIT_SLACK, axis=1) | np.any(q > psm.upper + LIMIT_SLACK, axis=1)
     if len(q) > 1:
         speed = np.abs(np.diff(q, axis=0)) / dt
         bad[1:] |= np.any(speed > psm.max_velocity * (1.0 + 1e-6) + LIMIT_SLACK, axis=1)

@@ -41,7 +41,8 @@ from experiments.assistant import AssistantConfig, AssistantScript, start_pose
 from experiments.calibration import Calibration, CalibrationConfig, calibrate, rotation_angle_deg
 from experiments.config import as_dict
 from experiments.environment import environment
-from experiments.report import load_paper_reference, write_report
+from experiments.paper import load_paper_reference
+from experiments.report import write_report
 from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, TrialLog, write_config, write_json
 from experiments.runner import Progress, RunOptions, execute
 from experiments.servo_metrics import CommandStream, ServoRecorder, servo_metrics

@@ -11,11 +11,11 @@ import pytest
 
 from experiments.cli import JOBS, main
 from experiments.config import apply_overrides, build, read_yaml
+from experiments.paper import Table1
 from experiments.path_planning import (
     ROW5_INDEX,
     TABLE_FILE,
     PathPlanningConfig,
-    Table1,
     summarise,
     table_rows,
     target_for,

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from experiments.report import load_paper_reference, write_report
+from experiments.paper import load_paper_reference
+from experiments.report import write_report
 
 OUTCOMES = ("success", "miss", "fail", "held_elsewhere", "no_grasp")
 ENVIRONMENT = {"machine": {"cpu": "test cpu", "cores": 2}, "versions": {"numpy": "9.9.9"}, "git_commit": "abc123"}
