@@ -1,7 +1,7 @@
 # Grasp planner (planner/grasp_*.py, issue 6): the teleoperation prior, the bounds and keep-out arcs, the
 # cost weights, the NLP solver and the fallback grids. SI units (m, rad). Every key is required.
 #
-# Grasp parameters (planner/grasp_params.py has the figure): s = arc fraction from the needle's tip;
+# Grasp parameters (planner/grasp/params.py has the figure): s = arc fraction from the needle's tip;
 # roll = rotation of the jaws about the needle tangent (0: jaws normal to the needle plane, from its +z
 # side); tilt = the needle's deviation from perpendicular to the jaws, within the jaw faces; depth =
 # hinge-to-wire distance along the 10 mm jaws; flip = the two jaws swapped (a half turn about the jaws).

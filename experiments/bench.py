@@ -152,8 +152,8 @@ def grasp_items(seed: int, n_cases: int = 400) -> list[Item]:
 
     Count: NLP iterations; -1 marks a plan that came from the grid fallback.
     """
-    from planner.grasp_bench import scenarios
-    from planner.grasp_plan import GraspPlanner, PlanSolver
+    from experiments.bench.grasp import scenarios
+    from planner.grasp.plan import GraspPlanner, PlanSolver
 
     planner = GraspPlanner()
     cases = scenarios(planner, n_cases, seed)

@@ -50,8 +50,8 @@ from experiments.stats import printable, stats
 from experiments.video import TrialVideo, overlay_from_estimate
 from planner.errors import ConfigError
 from planner.frames import inverse
-from planner.grasp_params import NeedleGeometry
-from planner.grasp_plan import GraspPlan, GraspPlanner
+from planner.grasp.params import NeedleGeometry
+from planner.grasp.plan import GraspPlan, GraspPlanner
 from planner.kinematics import PSM
 from servo import make_controller
 from servo.config import ServoConfig

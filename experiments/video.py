@@ -117,7 +117,7 @@ def overlay_from_estimate(estimate: NeedleEstimate, model: NeedleModel, camera: 
         model: the needle model (radius, arc span, end angles).
         camera: the calibrated rig's left camera (``rig.left``): it projects ``ee`` points to pixels.
         T_ee_grasp: the planned tool-tip pose in ``ee`` (4x4), e.g. ``inv(T_rc_ee) @ plan.T_rc_grasp``;
-            its origin is the grasp point, its +z the jaws' direction (planner.grasp_params).
+            its origin is the grasp point, its +z the jaws' direction (planner.grasp.params).
         text: extra lines; the estimate's status is added first.
         arc_samples: points of the arc polyline.
         jaw_segment_m: drawn length of the jaw segment [m].

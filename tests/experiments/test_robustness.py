@@ -1,0 +1,96 @@
+"""The robustness job: its schema, each factor's change, and the sweep's bookkeeping (trials faked)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from experiments import robustness
+from experiments.calibration import Calibration
+from experiments.config import build, read_yaml
+from experiments.results import TRIALS_FILE
+from experiments.robustness import FACTORS, RobustnessConfig, displace_T_rc_ws, point_dir
+from experiments.runner import RunOptions
+from planner.errors import ConfigError
+from sim_bridge.config import load_sim_config
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "configs" / "robustness.yaml"
+
+
+def test_the_shipped_config_is_valid() -> None:
+    cfg = build(RobustnessConfig, read_yaml(CONFIG))
+    assert set(cfg.sweeps) == set(FACTORS)
+
+
+@pytest.mark.parametrize(("sweeps", "key"), [
+    ({"warp_factor": [1.0]}, "sweeps.warp_factor"),
+    ({"latency_s": [0.0, 5.0]}, "sweeps.latency_s[1]"),
+    ({"drop_probability": ["a lot"]}, "sweeps.drop_probability[0]"),
+])
+def test_bad_sweeps_name_the_key(sweeps: dict[str, Any], key: str) -> None:
+    doc = {"job": "robustness", "sweeps": sweeps}
+    with pytest.raises(ConfigError) as info:
+        build(RobustnessConfig, doc)
+    assert info.value.key_path == key
+
+
+def test_factors_change_only_what_they_name() -> None:
+    base = load_sim_config("sim_gap.yaml")
+    s = FACTORS["pixel_noise_sigma"].sim(base, 7.0)  # type: ignore[misc]
+    assert s.camera.faults.pixel_noise_sigma == 7.0
+    assert s.camera.faults.latency == base.camera.faults.latency
+    assert s.reality_gap == base.reality_gap
+    assert FACTORS["latency_s"].sim(base, 0.2).camera.faults.latency == 0.2  # type: ignore[misc]
+    assert FACTORS["drop_probability"].sim(base, 0.3).camera.faults.drop_probability == 0.3  # type: ignore[misc]
+    k0 = FACTORS["kinematic_error_scale"].sim(base, 0.0)  # type: ignore[misc]
+    assert k0.reality_gap.is_zero
+    k3 = FACTORS["kinematic_error_scale"].sim(base, 3.0)  # type: ignore[misc]
+    np.testing.assert_allclose(k3.reality_gap.joint_offsets, 3.0 * np.array(base.reality_gap.joint_offsets))
+    assert k3.reality_gap.insertion_scale - 1.0 == pytest.approx(3.0 * (base.reality_gap.insertion_scale - 1.0))
+
+
+def test_calibration_error_moves_T_rc_ws_by_exactly_that_much() -> None:
+    T = np.eye(4)
+    T[:3, 3] = [0.01, -0.02, 0.1]
+    cal = Calibration(rig=None, T_ws_ee=np.eye(4), T_rc_ws=T, report={})  # type: ignore[arg-type]
+    moved = displace_T_rc_ws(cal, 3.0, seed=5)
+    assert np.linalg.norm(moved.T_rc_ws[:3, 3] - T[:3, 3]) == pytest.approx(0.003, rel=1e-12)
+    np.testing.assert_array_equal(moved.T_rc_ws[:3, :3], T[:3, :3])
+    np.testing.assert_array_equal(displace_T_rc_ws(cal, 3.0, seed=5).T_rc_ws, moved.T_rc_ws)  # seeded
+    assert not np.array_equal(displace_T_rc_ws(cal, 3.0, seed=6).T_rc_ws, moved.T_rc_ws)
+    np.testing.assert_array_equal(cal.T_rc_ws, T)  # the original is untouched
+
+
+def test_sweep_runs_every_point_in_its_own_folder_and_tabulates(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[float, float, bool]] = []
+
+    def fake_run_on(cfg, sim_cfg, out, options, perturb=None):
+        calls.append((sim_cfg.camera.faults.pixel_noise_sigma, sim_cfg.camera.faults.latency, perturb is not None))
+        out.mkdir(parents=True, exist_ok=True)
+        # Success falls with the noise: trial i succeeds iff i >= noise (a known answer for the table).
+        with (out / TRIALS_FILE).open("w") as f:
+            for i in range(cfg.trials):
+                ok = i >= sim_cfg.camera.faults.pixel_noise_sigma
+                f.write(json.dumps({"trial": i, "controller": cfg.controller, "outcome": "success" if ok else "fail",
+                                    "task_completed": ok, "tip_error_mm": 1.0, "tip_error_ws_mm": [1.0, 0.0, 0.0],
+                                    "task_time_s": 4.0}) + "\n")
+        return {}
+
+    monkeypatch.setattr(robustness, "run_on", fake_run_on)
+    cfg = build(RobustnessConfig, {"job": "robustness", "trials": 4,
+                                   "sweeps": {"pixel_noise_sigma": [0.0, 2.0], "calibration_error_mm": [1.0]}})
+    robustness.run(cfg, tmp_path, RunOptions())
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    rows = summary["sweeps"]["pixel_noise_sigma"]
+    assert [(r["value"], r["n_success"], r["n_trials"]) for r in rows] == [(0.0, 4, 4), (2.0, 2, 4)]
+    assert summary["sweeps"]["calibration_error_mm"][0]["n_success"] == 2  # the base noise (2) applies there
+    assert calls == [(0.0, 0.04, False), (2.0, 0.04, False), (2.0, 0.04, True)]
+    assert point_dir(tmp_path, "pixel_noise_sigma", 2.0).is_dir()
+    assert (tmp_path / "fig_robustness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| pixel_noise_sigma [intensity levels] | 2 | 2 / 4 |" in (tmp_path / "report.md").read_text()
