@@ -7,8 +7,10 @@ silently or lets a NaN out: it raises one of these instead.
 
 from __future__ import annotations
 
+from planner.errors import NeedlePickupError
 
-class EstimationError(Exception):
+
+class EstimationError(NeedlePickupError):
     """Root of every error raised by `estimation`."""
 
 

@@ -12,8 +12,9 @@ from experiments.config import apply_overrides, build, read_yaml
 from experiments.environment import environment
 from experiments.paper import load_paper_reference
 from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_config, read_records, write_json
-from experiments.runner import Interrupted, RunOptions
-from planner.errors import ConfigError, PlannerError
+from experiments.errors import Interrupted
+from experiments.runner import RunOptions
+from planner.errors import ConfigError, NeedlePickupError
 
 # Each job name maps to its config schema and its runner.
 JOBS = {
@@ -68,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     except Interrupted as exc:
         print(f"needle-pickup: {exc}", file=sys.stderr)
         return 130
-    except PlannerError as exc:
+    except NeedlePickupError as exc:
         print(f"needle-pickup: error: {exc}", file=sys.stderr)
         return 2
     print(_format_summary(summary, out))
@@ -107,7 +108,7 @@ def _report(run_dir: Path) -> int:
         env_path = run_dir / ENVIRONMENT_FILE  # the run's own environment; today's if the run predates it
         env = json.loads(env_path.read_text()) if env_path.is_file() else environment()
         path = report.write_report(run_dir, summary, records, config, load_paper_reference(), env)
-    except PlannerError as exc:
+    except NeedlePickupError as exc:
         print(f"needle-pickup: error: {exc}", file=sys.stderr)
         return 2
     print(f"Rebuilt {run_dir / SUMMARY_FILE} and {path} from {len(records)} trial records")
@@ -120,7 +121,7 @@ def _bench(args: argparse.Namespace) -> int:
         report = bench.run(cfg, args.out, args.quick)
         if args.update_readme is not None:
             bench.update_readme(args.update_readme, report)
-    except PlannerError as exc:
+    except NeedlePickupError as exc:
         print(f"needle-pickup: error: {exc}", file=sys.stderr)
         return 2
     print(f"\nWrote {args.out / bench.BENCH_FILE}")

@@ -22,11 +22,8 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 from experiments.results import TrialLog
-from planner.errors import ConfigError, PlannerError
-
-
-class Interrupted(PlannerError):
-    """The run was stopped by the user (Ctrl-C); finished trials are saved, ``--resume`` continues."""
+from experiments.errors import Interrupted
+from planner.errors import ConfigError
 
 
 @dataclass(frozen=True)

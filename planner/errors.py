@@ -1,4 +1,8 @@
-"""Exceptions of the planner: one root, and a subclass for each thing that can go wrong.
+"""The project's one error root, its shared config error, and the planner's own errors.
+
+`NeedlePickupError` is the root of every error any package raises (`PlannerError`, `ServoError`,
+`EstimationError`, `SimBridgeError`, `ExperimentError`), so the CLI catches one class. It lives here because
+planner is the base of the import graph (docs/architecture.md): every other package may import it.
 
 Every error names what was wrong (the key, joint or rule), the offending value, and what is allowed, so
 that a caller can log it or show it without re-deriving the context.
@@ -7,7 +11,11 @@ that a caller can log it or show it without re-deriving the context.
 from __future__ import annotations
 
 
-class PlannerError(Exception):
+class NeedlePickupError(Exception):
+    """Root of every error raised by this project's packages."""
+
+
+class PlannerError(NeedlePickupError):
     """Root of every error raised by `planner`."""
 
 
@@ -15,8 +23,8 @@ class InvalidInput(PlannerError, ValueError):
     """An argument has the wrong shape or type, is not finite, or is not a valid transform."""
 
 
-class ConfigError(PlannerError, ValueError):
-    """A configuration value is missing, of the wrong type, unknown or out of range.
+class ConfigError(NeedlePickupError, ValueError):
+    """A configuration value is missing, of the wrong type, unknown or out of range (any package's config).
 
     Attributes:
         key_path: dotted path of the offending key, e.g. ``joints[2].lower``.

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from planner.errors import NeedlePickupError
 
-class ServoError(Exception):
+
+class ServoError(NeedlePickupError):
     """Root of every error raised by `servo`."""
 
 

@@ -6,8 +6,10 @@ allowed, so a caller can log it without re-deriving the context.
 
 from __future__ import annotations
 
+from planner.errors import NeedlePickupError
 
-class SimBridgeError(Exception):
+
+class SimBridgeError(NeedlePickupError):
     """Root of every error raised by `sim_bridge`."""
 
 

@@ -16,20 +16,31 @@ ALLOWED = {
     "experiments": {"servo", "planner", "estimation", "sim_bridge"},
     "servo": {"planner", "estimation"},
     "sim_bridge": {"planner"},
-    "estimation": set(),
+    "estimation": {"planner"},
     "planner": set(),
+}
+# Where a package may use only part of another: estimation takes planner's pure maths and the shared error
+# and config-schema roots, never kinematics or grasping; servo takes estimation's state types only.
+ONLY_MODULES = {
+    ("estimation", "planner"): {"planner.errors", "planner.frames", "planner.schema"},
+    ("servo", "estimation"): {"estimation.state"},
 }
 
 
-def _imports(path: Path) -> set[str]:
+def _modules(path: Path) -> set[str]:
+    """Every absolute module name `path` imports (``from a.b import c`` gives ``a.b``)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names.update(a.name.split(".")[0] for a in node.names)
+            names.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module.split(".")[0])
+            names.add(node.module)
     return names
+
+
+def _imports(path: Path) -> set[str]:
+    return {name.split(".")[0] for name in _modules(path)}
 
 
 @pytest.mark.parametrize("package", PACKAGES)
@@ -38,7 +49,11 @@ def test_imports_point_one_way(package: str) -> None:
         used = _imports(path)
         forbidden = (used & set(PACKAGES)) - ALLOWED[package] - {package}
         assert not forbidden, f"{path.relative_to(REPO)} imports {sorted(forbidden)}"
-        if package in ("planner", "estimation"):
+        for (user, used_pkg), allowed in ONLY_MODULES.items():
+            if package == user:
+                extra = {m for m in _modules(path) if m.split(".")[0] == used_pkg} - allowed
+                assert not extra, f"{path.relative_to(REPO)} imports {sorted(extra)}; allowed: {sorted(allowed)}"
+        if package in ("planner", "estimation", "servo"):
             sim = used & set(SIMULATOR)
             assert not sim, f"{path.relative_to(REPO)} imports the simulator: {sorted(sim)}"
 
