@@ -25,9 +25,9 @@ import math
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,8 +37,8 @@ from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
 from estimation.pipeline import NeedlePipeline
 from estimation.state import NeedleEstimate
-from experiments.assistant import AssistantConfig, AssistantScript, start_pose
-from experiments.calibration import Calibration, CalibrationConfig, calibrate, rotation_angle_deg
+from experiments.assistant import AssistantScript, start_pose
+from experiments.calibration import Calibration, calibrate, rotation_angle_deg
 from experiments.config import as_dict
 from experiments.environment import environment
 from experiments.paper import load_paper_reference
@@ -47,6 +47,7 @@ from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, TrialLog, write_
 from experiments.runner import Progress, RunOptions, execute
 from experiments.servo_metrics import CommandStream, ServoRecorder, servo_metrics
 from experiments.stats import printable, stats
+from experiments.trial.config import TrialConfig
 from experiments.video import TrialVideo, overlay_from_estimate
 from planner.errors import ConfigError
 from planner.frames import inverse
@@ -54,8 +55,7 @@ from planner.grasp.params import NeedleGeometry
 from planner.grasp.plan import GraspPlan, GraspPlanner
 from planner.kinematics import PSM
 from servo import make_controller
-from servo.config import ServoConfig
-from servo.task import TERMINAL, PickupTask, TaskConfig, TaskState
+from servo.task import TERMINAL, PickupTask, TaskState
 from sim_bridge.config import SimConfig, load_sim_config
 from sim_bridge.grasp_eval import GraspOutcome, HoldMonitor, classify, grasp_placement
 from sim_bridge.world import SimWorld
@@ -67,37 +67,6 @@ Array = NDArray[np.float64]
 PAINTED_BAND_EXTRA_M = 0.00025
 # Log the true tip and needle every this many control ticks: 50 Hz at 500 Hz, enough for the plots.
 LOG_EVERY_TICKS = 10
-
-
-# ------------------------------------------------------------------------------------------ config
-
-
-@dataclass(frozen=True)
-class ScoringConfig:
-    # The desired grasp: the paper's 2/3 of the needle from the tip (configs/grasp.yaml prior s_mean).
-    desired_fraction_from_tip: float = field(default=2.0 / 3.0, metadata={"range": (0.0, 1.0)})
-    # Held within 2 prior standard deviations (s_std 0.05) of it counts as the desired place.
-    fraction_tolerance: float = field(default=0.1, metadata={"range": (0.0, 1.0)})
-
-
-@dataclass(frozen=True)
-class TrialConfig:
-    job: Literal["pickup_trial"]
-    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
-    trials: int = field(default=1, metadata={"range": (1, 10_000)})
-    sim_config: str = "sim_default.yaml"
-    # "both" is the ablation: every trial runs once with each controller, on the same seed and needle path.
-    controller: Literal["mpc", "dls", "both"] = "mpc"
-    # A trial ends after this much sim time whatever the state [s]; the paper's task took 8 s.
-    time_budget_s: float = field(default=40.0, metadata={"range": (1.0, 600.0)})
-    picture: bool = True
-    # Trials 0 .. video_trials-1 also get trial_XXX.gif: the left view with the estimate, the plan and the state.
-    video_trials: int = field(default=0, metadata={"range": (0, 10_000)})
-    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
-    assistant: AssistantConfig = field(default_factory=AssistantConfig)
-    scoring: ScoringConfig = field(default_factory=ScoringConfig)
-    servo: ServoConfig = field(default_factory=lambda: ServoConfig(control_rate_hz=500.0))
-    task: TaskConfig = field(default_factory=TaskConfig)
 
 
 # ------------------------------------------------------------------------------------------ helpers
