@@ -20,11 +20,11 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation import frames
 from estimation.camera import CameraIntrinsics, StereoRig
 from estimation.checks import as_image, as_points
 from estimation.errors import CalibrationError, InvalidInput
 from estimation.registration import absolute_orientation
+from planner import frames
 
 __all__ = [
     "ChessboardSpec",

@@ -1,6 +1,6 @@
 """Pinhole camera with lens distortion, and the calibrated stereo rig of the endoscope.
 
-Frames (see `estimation.frames`): ``ee`` is the left camera's optical frame, ``er`` the right one's.
+Frames (see `planner.frames`): ``ee`` is the left camera's optical frame, ``er`` the right one's.
 The rig stores ``T_er_ee`` (maps left-camera points into the right camera; OpenCV's stereo ``R, T``).
 
 Distortion follows OpenCV (and ROS ``plumb_bob`` / ``rational_polynomial``): coefficients
@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation import frames
 from estimation.checks import as_array, as_points, as_transform
 from estimation.errors import InvalidInput
+from planner import frames
 
 # Distortion vector lengths OpenCV and ROS both understand: plumb_bob (4 or 5), rational_polynomial (8).
 DISTORTION_LENGTHS = (4, 5, 8)

@@ -19,9 +19,9 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from estimation import frames
 from estimation.camera import CameraIntrinsics, StereoRig
 from estimation.errors import ConfigError
+from planner import frames
 
 _ROS_DISTORTION_MODELS = {5: "plumb_bob", 8: "rational_polynomial"}
 

@@ -32,12 +32,12 @@ from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from estimation import frames
 from estimation.checks import as_array, as_float, as_transform
 from estimation.config import FilterConfig
 from estimation.errors import InvalidInput, TimestampError
 from estimation.reprojection import PoseObservations
 from estimation.state import TrackStatus
+from planner import frames
 
 _H = np.hstack([np.eye(6), np.zeros((6, 6))])
 

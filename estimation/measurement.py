@@ -19,13 +19,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import TrackerConfig
 from estimation.errors import InvalidInput
 from estimation.needle import NeedleModel
 from estimation.reprojection import RefinedPose, refine_pose
 from estimation.state import PoseMeasurement, StereoPoints
+from planner import frames
 
 # A leave-one-out subset needs >= 4 image points: 3 to fix the 6 DoF, one more for a testable chi-square.
 _MIN_POINTS_AFTER_DROP = 4

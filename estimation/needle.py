@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation import frames
 from estimation.checks import as_array, as_float
 from estimation.config import load_section, load_yaml, spec
 from estimation.errors import ConfigError, DegenerateGeometry
 from estimation.plane import Plane
 from estimation.registration import absolute_orientation
+from planner import frames
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_NEEDLE_CONFIG = CONFIG_DIR / "needle.yaml"

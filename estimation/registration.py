@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation import frames
 from estimation.checks import as_points
 from estimation.errors import InvalidInput, RegistrationError
 from estimation.plane import Plane, fit_plane
+from planner import frames
 
 # The points of a registration must span a plane: the second singular value of the centred points
 # must exceed this fraction of the first. Below 1e-6 (a 20 mm spread with 20 nm off the line) the

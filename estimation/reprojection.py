@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.checks import as_array, as_float, as_transform
 from estimation.errors import InvalidInput
 from estimation.needle import NeedleModel
 from estimation.state import StereoPoints
+from planner import frames
 
 # Convergence: stop when a step moves the centre by < 0.1 um and turns the needle by < 1 urad, 100-1000x
 # below the ~10-100 um / ~1-10 mrad noise of one frame (Gauss-Newton then gains nothing more).

@@ -18,11 +18,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from estimation import frames
 from estimation.calibration import ChessboardSpec
 from estimation.camera import CameraIntrinsics, StereoRig
 from estimation.needle import NeedleModel
 from estimation.state import MarkerDetection
+from planner import frames
 
 # cv2 drawing takes integer coordinates with this many fractional bits (1/16 px).
 _SHIFT = 4

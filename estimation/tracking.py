@@ -33,7 +33,6 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
-from estimation import frames
 from estimation.camera import StereoRig, pinhole_jacobian
 from estimation.checks import as_image
 from estimation.config import DetectorConfig, TrackerConfig
@@ -51,6 +50,7 @@ from estimation.state import (
     ViewStatus,
 )
 from estimation.triangulation import triangulate, triangulation_covariance
+from planner import frames
 
 # Cost given to a forbidden (out-of-gate) assignment; any real squared Mahalanobis distance that passes
 # the gate is far below it.

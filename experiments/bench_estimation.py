@@ -14,11 +14,11 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
 from experiments.bench_item import Item
+from planner import frames
 
 RATE_HZ = 25.0  # the paper's endoscope stream
 MOVING_S = 2.0  # the rendered sequence: the needle moves for 2 s, then rests

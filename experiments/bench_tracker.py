@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from estimation import frames
 from estimation.config import EstimationConfig
 from experiments.bench_estimation import RATE_HZ, RenderedSequence, rendered_sequence
+from planner import frames
 
 # Context around each true marker box for MIL [px]: MIL learns the box's appearance against its
 # surroundings; a box cut tight to a 5 px wide band holds almost no texture. Of 4, 10 and 20 px tried on

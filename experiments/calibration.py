@@ -22,6 +22,7 @@ import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from estimation.calibration import ChessboardSpec, calibrate_extrinsics, calibrate_stereo, find_corners
 from estimation.camera import StereoRig as EstimatedRig
 from estimation.registration import register_points
+from planner import frames
 from planner.errors import ConfigError, Unreachable
 from planner.frames import inverse, transform
 from planner.ik import analytic_ik
@@ -62,7 +63,8 @@ class Calibration:
 
 
 def rotation_angle_deg(R: Array) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(R)) - 1.0)))))
+    """The angle of the rotation `R` [deg]."""
+    return math.degrees(frames.rotation_angle(R))
 
 
 def reorder_board_corners(corners: Array, cols: int, rows: int, origin_px: Array, next_px: Array) -> Array:

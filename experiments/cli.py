@@ -10,9 +10,9 @@ from pathlib import Path
 from experiments import bench, calibration_experiment, kinematics_dry_run, path_planning, report, robustness, trial
 from experiments.config import apply_overrides, build, read_yaml
 from experiments.environment import environment
+from experiments.errors import Interrupted
 from experiments.paper import load_paper_reference
 from experiments.results import CONFIG_FILE, ENVIRONMENT_FILE, SUMMARY_FILE, read_config, read_records, write_json
-from experiments.errors import Interrupted
 from experiments.runner import RunOptions
 from planner.errors import ConfigError, NeedlePickupError
 

@@ -21,8 +21,8 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
-from experiments.results import TrialLog
 from experiments.errors import Interrupted
+from experiments.results import TrialLog
 from planner.errors import ConfigError
 
 

@@ -17,10 +17,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.frames import quat_wxyz, rot_axis_angle, transform
 from sim_bridge.config import BoardSpec
 from sim_bridge.interfaces import StereoFrame
 from sim_bridge.scene import EXTRINSIC_BOARD, INK_HEIGHT, PARKED_POSITION, STEREO_BOARD
-from sim_bridge.transforms import quat_wxyz, rot_axis_angle, transform
 from sim_bridge.world import SimWorld
 
 Array = NDArray[np.float64]

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.frames import inverse, transform
 from sim_bridge.config import CameraConfig
-from sim_bridge.transforms import inverse, transform
 
 Array = NDArray[np.float64]
 

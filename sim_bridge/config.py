@@ -18,8 +18,8 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from planner.frames import frame_from_z_x, look_at, transform
 from sim_bridge.errors import SimConfigError
-from sim_bridge.transforms import frame_from_z_x, look_at, transform
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_SIM_CONFIG = CONFIG_DIR / "sim_default.yaml"

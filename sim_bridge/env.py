@@ -20,13 +20,13 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import Arena
 from robosuite.models.tasks import ManipulationTask
 
+from planner.frames import quat_wxyz
 from sim_bridge.config import SimConfig
 from sim_bridge.grasper import ASSISTANT_WELD, GRASPER_BODY
 from sim_bridge.needle import NEEDLE_BODY, NEEDLE_JOINT
 from sim_bridge.psm_mjcf import JAW_GEOMS, JAW_JOINTS, JAW_RGBA, JAW_SERVO, TIP_SITE
 from sim_bridge.robosuite_models import write_xml
 from sim_bridge.scene import CLIP_FAR, CLIP_NEAR, SceneLayout, arena_element
-from sim_bridge.transforms import quat_wxyz
 
 ENV_NAME = "PsmNeedleEnv"
 JAW_RGBA_VALUES = tuple(float(v) for v in JAW_RGBA.split())

@@ -17,8 +17,8 @@ from enum import StrEnum
 
 import numpy as np
 
+from planner.frames import inverse, rotation_angle
 from sim_bridge.ground_truth import GroundTruth
-from sim_bridge.transforms import inverse, rotation_angle
 
 MISS_DISTANCE = 0.004  # [m] the paper: "the tip was within 4 mm of the needle"
 FAIL_DISTANCE = 0.020  # [m] the paper: "the tip ended more than 20 mm away"

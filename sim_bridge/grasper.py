@@ -20,10 +20,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.frames import frame_from_z_x, inverse, quat_wxyz, rot_axis_angle, transform
 from sim_bridge.config import GrasperConfig, NeedleConfig
 from sim_bridge.errors import SimStateError
 from sim_bridge.needle import NEEDLE_BODY, NeedleGeometry
-from sim_bridge.transforms import frame_from_z_x, inverse, quat_wxyz, rot_axis_angle, transform
 
 GRASPER_BODY = "assistant_grasper"
 ASSISTANT_WELD = "assistant_hold"
@@ -173,7 +173,7 @@ class AssistantGrasper:
         return self._holding
 
     def T_world_grasper(self) -> Array:
-        from sim_bridge.transforms import rot_from_quat
+        from planner.frames import rot_from_quat
 
         return transform(rot_from_quat(self._data.mocap_quat[self._mocap]), self._data.mocap_pos[self._mocap].copy())
 

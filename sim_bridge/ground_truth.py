@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.frames import inverse, transform
 from sim_bridge.camera_model import StereoRig
 from sim_bridge.needle import MARKER_GEOMS, NeedleGeometry
 from sim_bridge.psm_mjcf import JAW_GEOMS
-from sim_bridge.transforms import inverse, transform
 
 if TYPE_CHECKING:
     from sim_bridge.world import SimWorld

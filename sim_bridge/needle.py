@@ -87,7 +87,7 @@ def _fmt(values: object) -> str:
 
 def needle_body(cfg: NeedleConfig, contact: ContactConfig, geometry: NeedleGeometry) -> ET.Element:
     """The needle as a free body: `cfg.segments` capsules along the half circle and three marker sleeves."""
-    from sim_bridge.transforms import quat_wxyz
+    from planner.frames import quat_wxyz
 
     T = cfg.T_world_needle
     body = ET.Element("body", name=NEEDLE_BODY, pos=_fmt(T[:3, 3]), quat=_fmt(quat_wxyz(T[:3, :3])))

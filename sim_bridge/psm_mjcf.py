@@ -21,11 +21,11 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from planner.frames import quat_wxyz
 from planner.mdh import link_entries
 from planner.psm_params import JointType, PSMParams
 from sim_bridge.config import ArmConfig, ContactConfig, JawDynamics
 from sim_bridge.errors import SimConfigError
-from sim_bridge.transforms import quat_wxyz
 
 TIP_SITE = "tool_tip"
 EEF_BODY = "right_hand"

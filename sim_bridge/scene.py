@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.frames import quat_wxyz, transform
 from sim_bridge.camera_model import R_OPTICAL_MJCAM, StereoRig
 from sim_bridge.config import BoardSpec, SimConfig
 from sim_bridge.errors import CameraCannotSeeNeedle
 from sim_bridge.grasper import T_needle_grasper, grasper_body, grasper_weld
 from sim_bridge.needle import NeedleGeometry, needle_assets, needle_body
 from sim_bridge.psm_mjcf import BOARD_BITS, JAW_BITS, NEEDLE_BITS
-from sim_bridge.transforms import quat_wxyz, transform
 
 Array = NDArray[np.float64]
 

@@ -22,13 +22,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
 from estimation.pipeline import NeedlePipeline
 from estimation.state import TrackStatus
 from estimation.synthetic import render_stereo, tissue_background
+from planner import frames
 
 # The sequence: 25 Hz (the paper's stream), 2 s moving then 2 s still, 125 mm away (mid working range).
 RATE_HZ = 25.0

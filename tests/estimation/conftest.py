@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.camera import CameraIntrinsics, StereoRig
 from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
+from planner import frames
 
 # The synthetic endoscope of the issue: 640x480, f = 800 px, 5 mm baseline.
 WIDTH, HEIGHT, FOCAL_PX, BASELINE = 640, 480, 800.0, 0.005

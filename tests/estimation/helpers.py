@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimation import frames
+from planner import frames
 
 
 def facing_pose(rng: np.random.Generator, tilt_std: float = 0.3, depth: tuple[float, float] = (0.10, 0.15),

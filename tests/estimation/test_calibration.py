@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.calibration import (
     ChessboardSpec,
     calibrate_camera,
@@ -17,6 +16,7 @@ from estimation.camera import CameraIntrinsics, StereoRig
 from estimation.errors import CalibrationError, InvalidInput
 from estimation.synthetic import chessboard_undistort_map, render_chessboard
 from estimation.triangulation import triangulate
+from planner import frames
 
 # The paper's boards: 3 mm squares for the stereo calibration (here 11 x 8 inner corners, 36 x 27 mm; one
 # count odd, one even, so that the pattern has no 180 deg symmetry that could flip the corner order
@@ -112,7 +112,7 @@ def test_stereo_calibration_recovers_extrinsics(views) -> None:
     cal = res.rig
     assert res.rms < 0.1
     assert cal.baseline == pytest.approx(rig.baseline, rel=0.01)
-    assert frames.rotation_angle(cal.T_er_ee[:3, :3], rig.T_er_ee[:3, :3]) < np.radians(0.25)
+    assert frames.rotation_angle(cal.T_er_ee[:3, :3].T @ rig.T_er_ee[:3, :3]) < np.radians(0.25)
     rng = np.random.default_rng(1)
     z = rng.uniform(0.10, 0.15, 2000)
     X = np.column_stack([rng.uniform(-0.2, 0.2, z.size) * z, rng.uniform(-0.15, 0.15, z.size) * z, z])

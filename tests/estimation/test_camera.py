@@ -6,7 +6,6 @@ import cv2
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.camera import CameraIntrinsics, StereoRig
 from estimation.camera_io import (
     load_camera_info,
@@ -19,6 +18,7 @@ from estimation.camera_io import (
     save_stereo_opencv,
 )
 from estimation.errors import ConfigError, InvalidInput
+from planner import frames
 
 
 def _points(rng: np.random.Generator, n: int = 200) -> np.ndarray:

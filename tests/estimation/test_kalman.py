@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig, FilterConfig
 from estimation.errors import InvalidInput, TimestampError
@@ -16,6 +15,7 @@ from estimation.kalman import NeedleKalmanFilter
 from estimation.needle import NeedleModel
 from estimation.reprojection import PoseObservations
 from estimation.state import StereoPoints, TrackStatus
+from planner import frames
 from tests.estimation.helpers import facing_pose
 
 DT = 0.04  # 25 Hz

@@ -6,7 +6,6 @@ import cv2
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
 from estimation.errors import InvalidImage
@@ -14,6 +13,7 @@ from estimation.markers import MarkerDetector, merge_rois
 from estimation.needle import NeedleModel
 from estimation.state import DetectionFlag
 from estimation.synthetic import Blob, Capsule, render_view, tissue_background
+from planner import frames
 
 T_NEEDLE = frames.transform(frames.so3_exp(np.array([2.9, 0.25, 0.4])), np.array([0.004, 0.002, 0.125]))
 

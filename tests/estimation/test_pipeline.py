@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
 from estimation.errors import InvalidImage, TimestampError
@@ -13,6 +12,7 @@ from estimation.needle import NeedleModel
 from estimation.pipeline import NeedlePipeline
 from estimation.state import MarkerId, TrackStatus, ViewStatus
 from estimation.synthetic import Blob, Capsule, project_detections, render_stereo, tissue_background
+from planner import frames
 from tests.estimation.helpers import facing_pose
 
 DT = 0.04  # 25 Hz, the paper's stream

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.calibration import absolute_orientation  # the public import path
 from estimation.errors import InvalidInput, RegistrationError
 from estimation.plane import fit_plane
 from estimation.registration import plane_scan_error, register_points
+from planner import frames
 
 # A plausible T_rc_ws: the board ~150 mm below the RCM, rotated.
 T_RC_WS = frames.transform(frames.so3_exp(np.array([2.6, -0.4, 0.9])), np.array([-0.012, 0.005, -0.148]))

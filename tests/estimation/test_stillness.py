@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
 from estimation.errors import InvalidInput
 from estimation.needle import NeedleModel
 from estimation.state import StereoPoints
 from estimation.stillness import StillnessDetector, StillPoseBatch
+from planner import frames
 from tests.estimation.helpers import facing_pose
 
 DT = 0.04

@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from estimation import frames
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
 from estimation.errors import ConfigError
@@ -15,6 +14,7 @@ from estimation.needle import NeedleModel
 from estimation.state import MarkerDetection, MarkerId, ViewStatus
 from estimation.synthetic import project_detections
 from estimation.tracking import MarkerTracker, predict_markers
+from planner import frames
 from tests.estimation.helpers import facing_pose
 
 

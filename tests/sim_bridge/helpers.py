@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
+from planner.frames import frame_from_z_x, inverse, rotation_angle, transform
 from planner.kinematics import PSM
-from sim_bridge.transforms import frame_from_z_x, inverse, rotation_angle, transform
 from sim_bridge.world import SimWorld
 
 

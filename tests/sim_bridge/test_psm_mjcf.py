@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from planner.frames import inverse, transform
 from planner.kinematics import PSM
 from planner.psm_params import JointType, load_psm_params
 from sim_bridge.config import load_sim_config
 from sim_bridge.errors import SimConfigError
 from sim_bridge.psm_mjcf import EEF_BODY, JAW_JOINTS, TIP_SITE, arm_element, standalone_xml
-from sim_bridge.transforms import inverse, transform
 
 FK_TOL = 1e-6  # [m] and [-] (rotation-matrix entries): the agreement bound
 
