@@ -68,8 +68,8 @@ estimation:
     # White-noise acceleration spectral densities. 1e-3 m^2/s^3: a per-frame (40 ms) velocity change of
     # sqrt(q dt) = 6 mm/s, enough for an assistant moving the needle at 10-50 mm/s and stopping it within
     # ~0.3 s; 1.0 rad^2/s^3 ~ 0.2 rad/s per frame for wrist rotations of ~1 rad/s. Checked on synthetic
-    # sequences (estimation.benchmark --accuracy, tests/estimation/test_est_pipeline.py): no gated frame
-    # on a needle moving 10 mm / 0.5 rad sinusoidally at 0.3-0.5 Hz; 10x smaller values lost it there.
+    # sequences (tests/estimation/test_pipeline.py): no gated frame on a needle moving 10 mm / 0.5 rad
+    # sinusoidally at 0.3-0.5 Hz; 10x smaller values lost it there.
     accel_psd: 1.0e-3
     angular_accel_psd: 1.0
     # Mahalanobis gate on the innovation: chi-square at 99.99 % (27.9 for a 6-D pose; 37.3 for the 12

@@ -1,4 +1,4 @@
-# Grasp planner (planner/grasp_*.py, issue 6): the teleoperation prior, the bounds and keep-out arcs, the
+# Grasp planner (planner/grasp/): the teleoperation prior, the bounds and keep-out arcs, the
 # cost weights, the NLP solver and the fallback grids. SI units (m, rad). Every key is required.
 #
 # Grasp parameters (planner/grasp/params.py has the figure): s = arc fraction from the needle's tip;
@@ -7,7 +7,7 @@
 # hinge-to-wire distance along the 10 mm jaws; flip = the two jaws swapped (a half turn about the jaws).
 #
 # Paper: D'Ettorre et al., "Automated pick-up of suturing needles for robotic surgical assistance",
-# ISMR 2018 (shared/paper/dettorre2018-automated-needle-pickup.md).
+# ISMR 2018 (arXiv:1804.03141; docs/README.md).
 
 prior:
   # Fig. 1(c): "the right-hand tool grasps the needle at 2/3 of its length (starting from the tip)".
@@ -31,7 +31,7 @@ prior:
   tilt_std_rad: 0.08726646259971647
   # 6 mm from the hinge = the distal half of the 10 mm LND jaws (psm_lnd400006.yaml jaw.length), where
   # needle drivers hold a needle for control; the grip force there, 0.03 N m per blade / 6 mm = 5 N in the
-  # sim (sim_default.yaml torque_limit), is above the 3 N that held the needle in stack.md's probe.
+  # sim (sim_default.yaml torque_limit), is above the 3 N that held the needle in docs/stack.md's probe.
   depth_mean_m: 0.006
   # 1.5 mm: chosen, a quarter of the usable 3-9 mm depth range below.
   depth_std_m: 0.0015

@@ -5,9 +5,9 @@
 # counter-clockwise about z from the tail end (swage/suture side) to the tip. SI units (m, rad).
 needle:
   # 12 mm arc radius: a 1/2-circle needle of ~38 mm arc length, typical of the 26 mm-chord needles used
-  # for urethrovesical anastomosis (and the MuJoCo probe of shared/notes/stack.md).
+  # for urethrovesical anastomosis (and the MuJoCo probe of docs/stack.md).
   radius: 0.012
-  # 0.8 mm wire (stack.md probe: wire radius 0.4 mm).
+  # 0.8 mm wire (docs/stack.md probe: wire radius 0.4 mm).
   wire_diameter: 0.0008
   # The paper's needle is a 1/2-circle (Fig. 2): pi rad.
   arc_span: 3.141592653589793

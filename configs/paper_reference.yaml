@@ -1,5 +1,5 @@
 # Reference results of D'Ettorre et al., "Automated pick-up of suturing needles for robotic surgical
-# assistance", ISMR 2018 (../shared/paper/), on a real dVRK. Experiments print ours beside these.
+# assistance", ISMR 2018 (arXiv:1804.03141; docs/README.md), on a real dVRK. Experiments print ours beside these.
 table1:
   # Table I, "measurement coming from the path planning evaluation", all in mm, RCM frame (/rc).
   # reached = the "/rc position" column (tool tip by the dVRK's FK); ideal = the planned position.

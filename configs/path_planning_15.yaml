@@ -6,7 +6,7 @@ job: path_planning
 seed: 0                    # the path is deterministic (no camera, no noise); kept so --set seed=... works
 trials: 15                 # one repetition per Table I row
 sim_config: sim_gap.yaml   # the reality gap: kinematic offsets the pipeline does not know about
-pregrasp_backoff_m: 0.010  # pre-grasp 10 mm back along the tool axis: one jaw length (psm.md), as the dry run
+pregrasp_backoff_m: 0.010  # pre-grasp 10 mm back along the tool axis: one jaw length (docs/psm.md), as the dry run
 jaw_open_rad: 1.047        # 60 deg open for the approach, inside the LND's -40..80 deg range
 settle_s: 0.5              # hold the grasp sample 0.5 s (~10 servo time constants) before reading the tip
 row5_typo_check: true      # also run row 5 at x = -10.8 mm (the probable typo), reported apart, not counted

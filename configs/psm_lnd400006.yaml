@@ -2,7 +2,7 @@
 # The numpy FK, the CasADi FK, the Pinocchio model and the MuJoCo model are all derived from this file,
 # and tests/test_kinematics_agreement.py proves that they agree.
 #
-# Sources (via ../shared/notes/psm.md):
+# Sources (docs/psm.md):
 #   DH table, joint limits, tool-tip rotation: sawIntuitiveResearchKit share/kinematic/PSM.json and
 #     share/tool/LARGE_NEEDLE_DRIVER_400006.json;
 #   velocity and acceleration limits: mtsIntuitiveResearchKitPSM.cpp (joint trajectory limits);

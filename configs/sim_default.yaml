@@ -6,18 +6,18 @@
 # A variant file may say `base: sim_default.yaml` and override some keys (see sim_gap.yaml).
 
 physics:
-  # 1 ms: the friction grasp of ../shared/notes/stack.md held at 1, 0.5 and 0.2 ms, and here (with
+  # 1 ms: the friction grasp of docs/stack.md held at 1, 0.5 and 0.2 ms, and here (with
   # noslip, below) it holds without creep at 1 ms too, at twice the speed of 0.5 ms.
   timestep: 0.001
-  # 500 Hz: design.md's servo loop runs at 500-1000 Hz; 2 physics steps per tick.
+  # 500 Hz: the servo loop runs at 500-1000 Hz (docs/architecture.md); 2 physics steps per tick.
   control_rate: 500
   gravity: [0.0, 0.0, -9.81]
 
 contact:
-  # stack.md's verified physical-grasp settings (needle and jaws; the boards use the same).
-  friction: [1.0, 0.005, 0.0001]   # sliding ~1 (stack.md), MuJoCo's default torsional and rolling
+  # docs/stack.md's verified physical-grasp settings (needle and jaws; the boards use the same).
+  friction: [1.0, 0.005, 0.0001]   # sliding ~1 (docs/stack.md), MuJoCo's default torsional and rolling
   condim: 6                        # sliding + torsional + rolling friction: the wire cannot spin in the jaws
-  # Stiff contact, critically damped: stack.md's 1 ms time constant is clamped by MuJoCo to 2 timesteps,
+  # Stiff contact, critically damped: docs/stack.md's 1 ms time constant is clamped by MuJoCo to 2 timesteps,
   # so at a 1 ms step the stiffest honest value is 2 ms.
   solref: [0.002, 1.0]
   solimp: [0.95, 0.99, 0.0001]     # a 0.1 mm transition: no visible sinking of the jaws into the 0.8 mm wire
@@ -65,14 +65,14 @@ arm:
     damping: 1.0e-4          # [N m s/rad]
     kp: 0.5                  # [N m/rad] of the jaw-angle servo (each blade feels the same torque)
     # 0.03 N m on each blade ~ 6 N of squeeze at the middle of a 10 mm jaw (a plausible needle-driver grip;
-    # stack.md's probe held with 3 N).
+    # docs/stack.md's probe held with 3 N).
     torque_limit: 0.03
-    initial_angle_deg: 40.0  # open at reset, so no blade starts inside the wire (stack.md trap)
+    initial_angle_deg: 40.0  # open at reset, so no blade starts inside the wire (docs/stack.md trap)
 
 needle:
   radius: 0.012              # [m] a common 1/2-circle suture needle (10-13 mm radius)
   wire_diameter: 0.0008      # [m] 0.8 mm wire
-  segments: 24               # capsules along the half circle (stack.md's probe)
+  segments: 24               # capsules along the half circle (docs/stack.md's probe)
   density: 7850.0            # [kg/m^3] stainless steel -> ~0.15 g
   rgba: [0.78, 0.80, 0.84, 1.0]
   markers:
@@ -116,7 +116,7 @@ camera:
   width: 640                         # [px] da Vinci SD endoscope, 640x480
   height: 480
   fovy_deg: 45.0                     # vertical field of view of the TRUE camera
-  baseline: 0.005                    # [m] ~5 mm for a 12 mm stereo scope (psm.md)
+  baseline: 0.005                    # [m] ~5 mm for a 12 mm stereo scope (docs/estimation.md)
   # MuJoCo's default 4x multisampling: smooth edges for sub-pixel corners and centroids. 0 renders ~2.4x
   # faster on the CPU (Mesa llvmpipe) with aliased edges.
   msaa_samples: 4

@@ -1,4 +1,4 @@
-# The reality gap switched on (design.md): the TRUE robot differs from the nominal kinematics by about
+# The reality gap switched on (docs/reality-gap.md): the TRUE robot differs from the nominal kinematics by about
 # 1 mm at the tool tip (a calibrated dVRK tracks within ~0.65 mm mean, Hwang et al. 2020), and the camera
 # is noisy, drops frames and delivers them late. Estimation and calibration must earn their accuracy.
 base: sim_default.yaml

@@ -20,8 +20,8 @@ import yaml
 from numpy.typing import NDArray
 
 from estimation.camera import CameraIntrinsics, StereoRig
-from estimation.errors import ConfigError
 from planner import frames
+from planner.errors import ConfigError
 
 _ROS_DISTORTION_MODELS = {5: "plumb_bob", 8: "rational_polynomial"}
 

@@ -1,6 +1,6 @@
 """The needle model (a circular arc with three green bands) and its 6-DoF pose from three 3-D markers.
 
-Needle frame (design.md): origin at the circle centre, z along the plane normal, x toward the tail
+Needle frame (docs/frames.md): origin at the circle centre, z along the plane normal, x toward the tail
 marker. The arc runs from the tail end (swage, suture side) to the tip counter-clockwise about z, so the
 normal's sign encodes the arc direction tail -> tip. A point at arc angle ``theta`` (measured in the
 needle frame from the tail marker) is ``radius * (cos theta, sin theta, 0)``.
@@ -13,18 +13,21 @@ points as a cross-check. `estimation.reprojection.refine_pose` then refines it o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
 
 from estimation.checks import as_array, as_float
-from estimation.config import load_section, load_yaml, spec
-from estimation.errors import ConfigError, DegenerateGeometry
+from estimation.errors import DegenerateGeometry
 from estimation.plane import Plane
 from estimation.registration import absolute_orientation
 from planner import frames
+from planner.errors import ConfigError
+from planner.schema import Float, Unit, config_dataclass, read_yaml, validate
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_NEEDLE_CONFIG = CONFIG_DIR / "needle.yaml"
@@ -40,7 +43,10 @@ FIT_RMS_THRESHOLD = 3e-3
 MIN_TRIANGLE_ROUNDNESS = 1e-3
 
 
-@dataclass(frozen=True)
+_ArcAngle = Annotated[Float, Unit("rad"), Field(ge=0.0, le=2.0 * math.pi)]
+
+
+@config_dataclass
 class NeedleModel:
     """Geometry of a circular suture needle with three marker bands (values: ``configs/needle.yaml``).
 
@@ -55,18 +61,16 @@ class NeedleModel:
             predicted blob width, hence the area tests that flag a partly hidden or merged marker.
     """
 
-    radius: float = field(metadata=spec(0.0, 0.1, "m", lo_open=True))
-    wire_diameter: float = field(metadata=spec(0.0, 0.01, "m", lo_open=True))
-    arc_span: float = field(metadata=spec(0.0, 2.0 * math.pi, "rad", lo_open=True))
-    marker_arc: tuple[float, float, float] = field(metadata=spec(0.0, 2.0 * math.pi, "rad", length=3))
-    band_length: float = field(metadata=spec(0.0, 0.05, "m", lo_open=True))
-    band_diameter: float = field(default=0.0, metadata=spec(0.0, 0.01, "m"))
+    radius: Annotated[Float, Unit("m"), Field(gt=0.0, le=0.1)]
+    wire_diameter: Annotated[Float, Unit("m"), Field(gt=0.0, le=0.01)]
+    arc_span: Annotated[Float, Unit("rad"), Field(gt=0.0, le=2.0 * math.pi)]
+    marker_arc: tuple[_ArcAngle, _ArcAngle, _ArcAngle]
+    band_length: Annotated[Float, Unit("m"), Field(gt=0.0, le=0.05)]
+    band_diameter: Annotated[Float, Unit("m"), Field(ge=0.0, le=0.01)] = 0.0
 
     def __post_init__(self) -> None:
-        as_float(self.radius, "radius", 0.0, 0.1, lower_open=True)
         if not 0.0 < self.wire_diameter < self.radius:
             raise ConfigError("wire_diameter", self.wire_diameter, f"in (0, radius = {self.radius:g}) m")
-        as_float(self.arc_span, "arc_span", 0.0, 2.0 * math.pi, lower_open=True)
         if not 0.0 < self.band_length < self.radius * self.arc_span:
             raise ConfigError("band_length", self.band_length,
                               f"in (0, arc length = {self.radius * self.arc_span:.6g}) m")
@@ -74,22 +78,21 @@ class NeedleModel:
             raise ConfigError("band_diameter", self.band_diameter,
                               f"0 (painted on the wire) or in [wire_diameter = {self.wire_diameter:g}, "
                               f"radius = {self.radius:g}) m")
-        a = tuple(float(x) for x in self.marker_arc)
-        if len(a) != 3 or not (0.0 <= a[0] < a[1] < a[2] <= self.arc_span):
+        a = self.marker_arc
+        if not (0.0 <= a[0] < a[1] < a[2] <= self.arc_span):
             raise ConfigError("marker_arc", self.marker_arc,
                               f"three increasing arc angles in [0, arc_span = {self.arc_span:.6g}] rad")
-        object.__setattr__(self, "marker_arc", a)
 
     @classmethod
     def from_dict(cls, d: object, where: str = "needle") -> NeedleModel:
         """Build from a mapping with keys radius, wire_diameter, arc_span, marker_arc, band_length,
         band_diameter."""
-        return load_section(cls, d, where)
+        return validate(cls, d, where)
 
     @classmethod
     def from_yaml(cls, path: str | Path = DEFAULT_NEEDLE_CONFIG) -> NeedleModel:
         """Load ``configs/needle.yaml`` (or another file with the same keys under ``needle:``)."""
-        data = load_yaml(path)
+        data = read_yaml(path, "needle config file")
         if "needle" not in data:
             raise ConfigError(f"{path}:needle", None, "a top-level 'needle' mapping")
         return cls.from_dict(data["needle"], where=f"{path}:needle")

@@ -1,4 +1,4 @@
-"""Stereo pair + timestamp in, filtered needle estimate out: step 2 of design.md's data flow.
+"""Stereo pair + timestamp in, filtered needle estimate out: step 2 of the data flow (docs/estimation.md).
 
 Per frame:
 
@@ -41,6 +41,7 @@ from estimation.errors import TimestampError
 from estimation.kalman import NeedleKalmanFilter
 from estimation.measurement import MeasureResult, PoseMeasurer, alternative_starts
 from estimation.needle import DEFAULT_NEEDLE_CONFIG, NeedleModel
+from estimation.prediction import CameraPrediction, FrameObservations, predict_markers
 from estimation.reprojection import PoseObservations
 from estimation.state import (
     MarkerDetection,
@@ -52,7 +53,7 @@ from estimation.state import (
     ViewStatus,
 )
 from estimation.stillness import StillnessDetector, StillPoseBatch
-from estimation.tracking import CameraPrediction, FrameObservations, MarkerTracker, predict_markers
+from estimation.tracking import MarkerTracker
 
 # A tracking update needs >= 2 image points (4 constraints): one marker in stereo, or markers in two views.
 # A single point would still be a valid EKF update, but would let the unobserved directions drift while

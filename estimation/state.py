@@ -212,7 +212,7 @@ class TrackerCounters:
 
 @dataclass(frozen=True, eq=False)
 class NeedleEstimate:
-    """The filtered needle estimate for one stereo frame (design.md, step 2).
+    """The filtered needle estimate for one stereo frame (docs/architecture.md, data flow step 2).
 
     Attributes:
         timestamp: capture time of the frame [s].

@@ -4,36 +4,36 @@ Per trial (seeded by ``(seed, trial)``): the assistant carries the needle from t
 random start pose within ``start_position_spread_m`` / ``start_angle_spread_rad`` (the paper's assistant
 never hands the needle over in the same place twice), moves it about that pose with a slow random wander
 for ``wander_s`` (the paper's "needle moved by the assistant"), then holds it still until the task's
-VERIFY state, when the harness makes it let go.
+VERIFY state, when it lets go (`release`): the lift then tests the PSM's own grasp.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
 
 from planner.frames import so3_exp, transform
+from planner.schema import Float, config_dataclass
 from sim_bridge.grasper import AssistantGrasper
 
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class AssistantConfig:
     # Time to carry the needle to this trial's start pose [s] (rest to rest); 0 = start at the nominal pose.
-    present_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
+    present_s: Float = Field(0.0, ge=0.0, le=10.0)
     # Start pose offsets, uniform per ws axis in [-spread, spread] [m] (z: half of it, the depth the endoscope
     # resolves worst), and a rotation of uniform angle in [0, spread] about a random axis [rad].
-    start_position_spread_m: float = field(default=0.0, metadata={"range": (0.0, 0.03)})
-    start_angle_spread_rad: float = field(default=0.0, metadata={"range": (0.0, 0.8)})
+    start_position_spread_m: Float = Field(0.0, ge=0.0, le=0.03)
+    start_angle_spread_rad: Float = Field(0.0, ge=0.0, le=0.8)
     # Then it moves the needle about that pose (the paper's operator), then holds it still.
-    wander_s: float = field(default=2.0, metadata={"range": (0.0, 60.0)})
+    wander_s: Float = Field(2.0, ge=0.0, le=60.0)
     # 3 mm and 3 deg at up to 0.3 Hz: a slow hand, within the estimator's constant-velocity model.
-    wander_amplitude_m: float = field(default=0.003, metadata={"range": (0.0, 0.03)})
-    wander_angle_rad: float = field(default=0.05, metadata={"range": (0.0, 0.5)})
-    wander_max_frequency_hz: float = field(default=0.3, metadata={"range": (0.0, 5.0)})
+    wander_amplitude_m: Float = Field(0.003, ge=0.0, le=0.03)
+    wander_angle_rad: Float = Field(0.05, ge=0.0, le=0.5)
+    wander_max_frequency_hz: Float = Field(0.3, ge=0.0, le=5.0)
 
 
 def start_pose(T_world_needle0: Array, R_world_ws: Array, cfg: AssistantConfig,
@@ -50,7 +50,8 @@ def start_pose(T_world_needle0: Array, R_world_ws: Array, cfg: AssistantConfig,
 
 
 class AssistantScript:
-    """Drives `grasper` through present -> wander -> still, by sim time; `t_still` is when it stopped [s]."""
+    """Drives `grasper` through present -> wander -> still, by sim time; `t_still` is when it stopped [s],
+    `released_at` when it let go of the needle [s] (then `update` does nothing)."""
 
     def __init__(self, grasper: AssistantGrasper, cfg: AssistantConfig, T_world_needle_start: Array,
                  wander_seed: int) -> None:
@@ -60,6 +61,7 @@ class AssistantScript:
         self._seed = wander_seed
         self._phase = "idle"
         self.t_still: float | None = None
+        self.released_at: float | None = None
 
     def start(self, t: float) -> None:
         if self._cfg.present_s > 0.0:
@@ -70,11 +72,18 @@ class AssistantScript:
         self._t_phase = t
 
     def update(self, t: float) -> None:
+        if self._phase == "released":
+            return
         if self._phase == "present" and t >= self._t_phase + self._cfg.present_s:
             self._begin_wander(t)
         elif self._phase == "wander" and t >= self._t_phase + self._cfg.wander_s:
             self._g.hold_still()
             self._phase, self.t_still = "still", t
+
+    def release(self, t: float) -> None:
+        """Let go of the needle (the weld opens, the hand backs away) and stop the script."""
+        self._g.release(t)
+        self._phase, self.released_at = "released", t
 
     def _begin_wander(self, t: float) -> None:
         c = self._cfg

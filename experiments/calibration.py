@@ -1,4 +1,4 @@
-"""Calibration from pixels and touches, as in the paper's §IV-B (design.md, step 2 of a trial).
+"""Calibration from pixels and touches, as in the paper's §IV-B (docs/architecture.md, the data flow of a trial).
 
 - The stereo rig from rendered 3 mm chessboards (`calibrate_stereo`);
 - ``T_ws_ee`` from the extrinsic board lying on the /ws floor (`calibrate_extrinsics`);
@@ -12,11 +12,12 @@ scripted operator where to move the tool.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
 
 import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from estimation.calibration import ChessboardSpec, calibrate_extrinsics, calibrate_stereo, find_corners
@@ -27,7 +28,8 @@ from planner.errors import ConfigError, Unreachable
 from planner.frames import inverse, transform
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
-from sim_bridge.calibration_scene import BoardKind, CalibrationSession
+from planner.schema import Float, Int, config_dataclass
+from sim_bridge.calibration_scene import BoardKind
 from sim_bridge.world import SimWorld
 
 Array = NDArray[np.float64]
@@ -37,21 +39,21 @@ Array = NDArray[np.float64]
 TOUCH_PASSES = 3
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class CalibrationConfig:
     # Views of the 3 mm stereo board: Zhang needs >= 3; 12 views at random tilts give a sub-0.1 px fit
     # in the sim and take ~2 s to render and detect.
-    stereo_views: int = field(default=12, metadata={"range": (3, 100)})
+    stereo_views: Int = Field(12, ge=3, le=100)
     # How T_rc_ws is found: "touch" = the paper's board corners touched with the tool tip and registered;
     # "ground_truth" = a SHORTCUT (the true T_rc_ws), reported loudly in the results.
     registration: Literal["touch", "ground_truth"] = "touch"
     # The paper touches 10 corners.
-    touch_points: int = field(default=10, metadata={"range": (3, 50)})
+    touch_points: Int = Field(10, ge=3, le=50)
     # The operator rests the tool this far above each corner [m] along ws z, so the jaws do not press
     # on the board (a contact would bend the reading); the recorded point is corrected by it.
-    touch_hover_m: float = field(default=0.001, metadata={"range": (0.0, 0.01)})
+    touch_hover_m: Float = Field(0.001, ge=0.0, le=0.01)
     # Settling time after each move before the tip is read [s]: ~5 servo time constants (20 Hz servos).
-    touch_settle_s: float = field(default=0.3, metadata={"range": (0.0, 5.0)})
+    touch_settle_s: Float = Field(0.3, ge=0.0, le=5.0)
 
 
 @dataclass
@@ -85,7 +87,7 @@ def reorder_board_corners(corners: Array, cols: int, rows: int, origin_px: Array
 def calibrate(world: SimWorld, cfg: CalibrationConfig, seed: int) -> Calibration:
     """Stereo and extrinsic calibration from rendered boards, then T_rc_ws; leaves the world reset."""
     gt = world.ground_truth
-    session = CalibrationSession(world)
+    session = world.calibration_session()
     try:
         s = session.spec(BoardKind.STEREO)
         board = ChessboardSpec(*s.inner_corners, s.square)

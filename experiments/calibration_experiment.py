@@ -27,13 +27,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
 
 import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from estimation.calibration import ChessboardSpec, find_corners
@@ -50,6 +49,15 @@ from experiments.calibration import (
     touch_corner,
     touch_corners_ws,
 )
+from experiments.calibration_geometry import (
+    backproject_to_plane,
+    err_stats,
+    homography_inliers,
+    point_errors,
+    polyline_at,
+    raster_ws,
+    subsample,
+)
 from experiments.config import as_dict
 from experiments.environment import environment
 from experiments.paper import load_paper_reference
@@ -61,7 +69,8 @@ from planner.errors import ConfigError, PlannerError
 from planner.frames import inverse, transform
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
-from sim_bridge.calibration_scene import IN_VIEW_MARGIN_PX, BoardKind, CalibrationSession
+from planner.schema import Float, Int, Str, config_dataclass
+from sim_bridge.calibration_scene import IN_VIEW_MARGIN_PX, BoardKind
 from sim_bridge.config import load_sim_config
 from sim_bridge.world import SimWorld
 
@@ -77,112 +86,36 @@ CORNER_OUTLIER_PX = 1.0
 SCAN_APPROACH_CLEARANCE_M = 0.005
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class ScanConfig:
     # The raster: a square patch [m] centred on the grid corner under the needle (the touched patch).
-    patch_m: float = field(default=0.04, metadata={"range": (0.005, 0.1)})
-    line_spacing_m: float = field(default=0.01, metadata={"range": (0.001, 0.05)})
-    speed_m_s: float = field(default=0.01, metadata={"range": (0.001, 0.1)})
-    hover_m: float = field(default=0.001, metadata={"range": (0.0, 0.01)})
-    points: int = field(default=500, metadata={"range": (3, 100_000)})
-    operator_bandwidth_hz: float = field(default=1.0, metadata={"range": (0.0, 20.0)})
+    patch_m: Float = Field(0.04, ge=0.005, le=0.1)
+    line_spacing_m: Float = Field(0.01, ge=0.001, le=0.05)
+    speed_m_s: Float = Field(0.01, ge=0.001, le=0.1)
+    hover_m: Float = Field(0.001, ge=0.0, le=0.01)
+    points: Int = Field(500, ge=3, le=100_000)
+    operator_bandwidth_hz: Float = Field(1.0, ge=0.0, le=20.0)
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class CalibrationExperimentConfig:
     job: Literal["calibration"]
-    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
-    sim_config: str = "sim_gap.yaml"
-    stereo_views: int = field(default=12, metadata={"range": (3, 100)})
-    ws_ee_points: int = field(default=20, metadata={"range": (1, 35)})  # the extrinsic board has 7 x 5 corners
+    seed: Int = Field(0, ge=0, le=2**31 - 1)
+    sim_config: Str = "sim_gap.yaml"
+    stereo_views: Int = Field(12, ge=3, le=100)
+    ws_ee_points: Int = Field(20, ge=1, le=35)  # the extrinsic board has 7 x 5 corners
     ws_ee_method: Literal["backproject", "triangulate"] = "backproject"
     # The held-out place of the extrinsic board on the floor: first inner corner [m] in ws x-y, yaw [deg].
-    ws_ee_board_position_m: tuple[float, ...] = (0.025, 0.020)
-    ws_ee_board_yaw_deg: float = field(default=10.0, metadata={"range": (-180.0, 180.0)})
-    touch_points: int = field(default=10, metadata={"range": (3, MAX_TOUCH_CORNERS)})
-    heldout_points: int = field(default=10, metadata={"range": (0, MAX_TOUCH_CORNERS)})
-    touch_hover_m: float = field(default=0.001, metadata={"range": (0.0, 0.01)})
-    touch_settle_s: float = field(default=0.3, metadata={"range": (0.0, 5.0)})
-    scan: ScanConfig = field(default_factory=ScanConfig)
+    ws_ee_board_position_m: tuple[Float, ...] = (0.025, 0.020)
+    ws_ee_board_yaw_deg: Float = Field(10.0, ge=-180.0, le=180.0)
+    touch_points: Int = Field(10, ge=3, le=MAX_TOUCH_CORNERS)
+    heldout_points: Int = Field(10, ge=0, le=MAX_TOUCH_CORNERS)
+    touch_hover_m: Float = Field(0.001, ge=0.0, le=0.01)
+    touch_settle_s: Float = Field(0.3, ge=0.0, le=5.0)
+    scan: ScanConfig = Field(default_factory=ScanConfig)
 
 
 # ------------------------------------------------------------------------------------------ pure helpers
-
-
-def point_errors(T_rc_ws: Array, points_ws: Array, points_rc: Array) -> Array:
-    """The paper's registration metric [m]: |p_ws - T_rc_ws^-1 p_rc| per point pair (N,)."""
-    T = inverse(T_rc_ws)
-    mapped = (T[:3, :3] @ np.asarray(points_rc).T).T + T[:3, 3]
-    return np.linalg.norm(np.asarray(points_ws) - mapped, axis=1)
-
-
-def backproject_to_plane(uv_ideal: Array, K: Array, T_ws_ee: Array, plane_z_ws: float) -> Array:
-    """Points (N, 3) [m] in ws where the left camera's rays through ideal pixels `uv_ideal` (N, 2) [px]
-    meet the plane z_ws = `plane_z_ws` [m]."""
-    uv = np.asarray(uv_ideal, dtype=float)
-    rays_ee = np.linalg.solve(K, np.c_[uv, np.ones(len(uv))].T).T
-    d = (T_ws_ee[:3, :3] @ rays_ee.T).T
-    o = T_ws_ee[:3, 3]
-    if np.any(np.abs(d[:, 2]) < 1e-12):
-        raise ConfigError("ws_ee_board", None, "a board plane the camera's rays cross (not edge-on)")
-    s = (plane_z_ws - o[2]) / d[:, 2]
-    return o + s[:, None] * d
-
-
-def raster_ws(centre_xy: Array, patch: float, spacing: float) -> Array:
-    """Serpentine raster vertices (k, 2) [m]: lines along x, `spacing` apart in y, over a `patch` square."""
-    n_lines = math.floor(patch / spacing + 1e-9) + 1
-    x0, x1 = centre_xy[0] - patch / 2, centre_xy[0] + patch / 2
-    out = []
-    for k in range(n_lines):
-        y = centre_xy[1] - patch / 2 + k * spacing
-        out += [(x0, y), (x1, y)] if k % 2 == 0 else [(x1, y), (x0, y)]
-    return np.array(out)
-
-
-def polyline_at(vertices: Array, s: float) -> Array:
-    """The point at arc length `s` [m] along the polyline `vertices` (k, d), clamped to its ends."""
-    seg = np.linalg.norm(np.diff(vertices, axis=0), axis=1)
-    cum = np.concatenate(([0.0], np.cumsum(seg)))
-    s = min(max(s, 0.0), float(cum[-1]))
-    i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
-    f = (s - cum[i]) / seg[i] if seg[i] > 0 else 0.0
-    return vertices[i] + f * (vertices[i + 1] - vertices[i])
-
-
-def subsample(points: Array, m: int) -> Array:
-    """`m` rows of `points` evenly spread over its length (all of them if there are fewer)."""
-    if len(points) <= m:
-        return points
-    return points[np.round(np.linspace(0, len(points) - 1, m)).astype(int)]
-
-
-def err_stats(errors_m: Array) -> dict[str, float | None]:
-    """Mean and max [mm] of errors [m]; None for both when there are none."""
-    v = np.asarray(errors_m, dtype=float) * 1e3
-    return {"mean": float(v.mean()) if v.size else None, "max": float(v.max()) if v.size else None}
-
-
-def homography_inliers(board_xy: Array, uv: Array, threshold_px: float) -> NDArray[np.bool_]:
-    """Which image points (N, 2) [px] of planar board points (N, 2) [m] fit one homography within
-    `threshold_px`: the worst point is dropped and the homography refitted until all the rest fit (a
-    corner the detector refined onto the wrong spot stands out by pixels). Deterministic."""
-    xy, uv = np.asarray(board_xy, dtype=np.float64), np.asarray(uv, dtype=np.float64)
-    keep = np.ones(len(xy), dtype=bool)
-    while keep.sum() >= 4:  # a homography needs 4 points
-        H, _ = cv2.findHomography(xy[keep], uv[keep], 0)
-        if H is None:
-            raise ConfigError("ws_ee_board_position_m", None, "a board view with a well-defined homography")
-        p = (H @ np.c_[xy, np.ones(len(xy))].T).T
-        r = np.linalg.norm(p[:, :2] / p[:, 2:3] - uv, axis=1)
-        worst = int(np.argmax(np.where(keep, r, -1.0)))
-        if r[worst] <= threshold_px:
-            return keep
-        keep[worst] = False
-    return keep
-
-
-# ------------------------------------------------------------------------------------------ stages
 
 
 def stereo_figures(world: SimWorld, rig: EstimatedRig) -> dict[str, Any]:
@@ -211,7 +144,7 @@ def ws_ee_points(world: SimWorld, rig: EstimatedRig, T_ws_ee: Array, cfg: Calibr
     """Corners of the extrinsic board laid at a held-out place, detected and mapped into ws, vs the layout."""
     if len(cfg.ws_ee_board_position_m) != 2:
         raise ConfigError("ws_ee_board_position_m", list(cfg.ws_ee_board_position_m), "two numbers (x, y) [m]")
-    session = CalibrationSession(world)
+    session = world.calibration_session()
     try:
         e = session.spec(BoardKind.EXTRINSIC)
         board = ChessboardSpec(*e.inner_corners, e.square)
@@ -381,7 +314,7 @@ def run(cfg: CalibrationExperimentConfig, out: Path, options: RunOptions) -> dic
         stereo = stereo_figures(world, cal.rig)
         ws_ee = ws_ee_points(world, cal.rig, cal.T_ws_ee, cfg)
         world.camera.set_streaming(False)  # nobody looks at images while touching and scanning
-        CalibrationSession(world)  # park the needle and grasper out of the tool's way until the next reset
+        world.calibration_session()  # park the needle and grasper out of the tool's way until the next reset
         T_rc_ws, touch = touch_figures(world, psm, cfg)
         scan = plane_scan(world, psm, T_rc_ws, cfg)
     e_ws_ee = ws_ee[cfg.ws_ee_method]

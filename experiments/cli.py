@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="few repeats: a smoke test of the schema, not a measurement")
     b.add_argument("--update-readme", type=Path, default=None, metavar="README",
                    help="rewrite the performance table between the bench markers of README")
+    b.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                   help="time only these items or comparisons (names as in bench.json, comma- or space-separated)")
     return parser
 
 
@@ -118,7 +120,7 @@ def _report(run_dir: Path) -> int:
 def _bench(args: argparse.Namespace) -> int:
     try:
         cfg = build(bench.BenchConfig, read_yaml(args.config))
-        report = bench.run(cfg, args.out, args.quick)
+        report = bench.run(cfg, args.out, args.quick, args.only)
         if args.update_readme is not None:
             bench.update_readme(args.update_readme, report)
     except NeedlePickupError as exc:

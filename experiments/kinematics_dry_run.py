@@ -10,11 +10,11 @@ needs the simulator (issue 4) and the experiment configs (issue 7).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from pydantic import Field
 
 from experiments.config import as_dict
 from experiments.paper import Table1, grasp_path_poses
@@ -22,19 +22,20 @@ from experiments.results import SUMMARY_FILE, TrialLog, write_config, write_json
 from experiments.runner import RunOptions
 from planner.ik import analytic_ik, dls_ik
 from planner.kinematics import PSM
+from planner.schema import Float, Int, config_dataclass
 from planner.trajectory import JointTrajectory, MotionLimits, TrajectoryPlanner, TrajectorySamples
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class DryRunConfig:
     job: Literal["kinematics_dry_run"]
-    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
-    trials: int = field(default=15, metadata={"range": (1, 10_000)})
-    control_rate_hz: float = field(default=1000.0, metadata={"range": (1.0, 10_000.0)})
-    pregrasp_backoff_m: float = field(default=0.010, metadata={"range": (0.0, 0.05)})
-    jaw_open_rad: float = field(default=1.047, metadata={"range": (-0.698, 1.396)})
-    jaw_closed_rad: float = field(default=-0.349, metadata={"range": (-0.698, 1.396)})
-    dls_seed_noise_rad: float = field(default=0.1, metadata={"range": (0.0, 0.5)})
+    seed: Int = Field(0, ge=0, le=2**31 - 1)
+    trials: Int = Field(15, ge=1, le=10_000)
+    control_rate_hz: Float = Field(1000.0, ge=1.0, le=10_000.0)
+    pregrasp_backoff_m: Float = Field(0.010, ge=0.0, le=0.05)
+    jaw_open_rad: Float = Field(1.047, ge=-0.698, le=1.396)
+    jaw_closed_rad: Float = Field(-0.349, ge=-0.698, le=1.396)
+    dls_seed_noise_rad: Float = Field(0.1, ge=0.0, le=0.5)
 
 
 def run_trial(psm: PSM, planner: TrajectoryPlanner, cfg: DryRunConfig, index: int, p_goal: np.ndarray,

@@ -18,12 +18,12 @@ out of the Table I statistics.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
 
 import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from experiments.config import as_dict
@@ -36,8 +36,8 @@ from experiments.stats import printable, stats
 from planner.errors import ConfigError, PlannerError
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
+from planner.schema import Bool, Float, Int, Str, config_dataclass
 from planner.trajectory import MotionLimits, TrajectoryPlanner
-from sim_bridge.calibration_scene import CalibrationSession
 from sim_bridge.config import load_sim_config
 from sim_bridge.world import SimWorld
 
@@ -49,17 +49,17 @@ ROW5_INDEX = 4
 ROW5_TYPO_X_M = -0.0108
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class PathPlanningConfig:
     job: Literal["path_planning"]
-    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})  # the path is deterministic; kept for the CLI
-    trials: int = field(default=15, metadata={"range": (1, 10_000)})  # repetition i drives to Table I row i % 15
-    sim_config: str = "sim_gap.yaml"
-    pregrasp_backoff_m: float = field(default=0.010, metadata={"range": (0.0, 0.05)})
-    jaw_open_rad: float = field(default=1.047, metadata={"range": (-0.698, 1.396)})
+    seed: Int = Field(0, ge=0, le=2**31 - 1)  # the path is deterministic; kept for the CLI
+    trials: Int = Field(15, ge=1, le=10_000)  # repetition i drives to Table I row i % 15
+    sim_config: Str = "sim_gap.yaml"
+    pregrasp_backoff_m: Float = Field(0.010, ge=0.0, le=0.05)
+    jaw_open_rad: Float = Field(1.047, ge=-0.698, le=1.396)
     # Hold the grasp sample this long before reading the tip [s]: ~10 time constants of the 20 Hz servos.
-    settle_s: float = field(default=0.5, metadata={"range": (0.0, 10.0)})
-    row5_typo_check: bool = True
+    settle_s: Float = Field(0.5, ge=0.0, le=10.0)
+    row5_typo_check: Bool = True
     # "parked": the needle and the assistant's grasper wait out of reach (as in calibration mode), so the
     # tool meets nothing and the figure is the servo's and the gap's alone; "in_hand": the bench as is, where
     # the open jaws can hit the sim's needle (Table I's positions were the paper's needle, not ours).
@@ -83,7 +83,7 @@ def run_repetition(world: SimWorld, psm: PSM, planner: TrajectoryPlanner, cfg: P
     wall0 = time.perf_counter()
     world.reset()
     if cfg.needle == "parked":
-        CalibrationSession(world)  # parks the needle and grasper until the next reset
+        world.calibration_session()  # parks the needle and grasper until the next reset
     gt, arm = world.ground_truth, world.arm
     R_home = psm.fk(psm.q_home)[:3, :3]
     record: dict[str, Any] = {

@@ -22,11 +22,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from pydantic import Field
 
 from experiments.calibration import Calibration
 from experiments.config import as_dict, build, read_yaml
@@ -36,6 +37,7 @@ from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, read_records, wr
 from experiments.runner import RunOptions
 from experiments.trial import TrialConfig, prepare_sim, run_on, summarise
 from planner.errors import ConfigError
+from planner.schema import Float, Int, Str, config_dataclass
 from sim_bridge.config import SimConfig
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -43,14 +45,14 @@ FIGURE_FILE = "fig_robustness.png"
 REPORT_FILE = "report.md"
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class RobustnessConfig:
     job: Literal["robustness"]
-    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
-    trials: int = field(default=4, metadata={"range": (1, 10_000)})  # per sweep point
-    base: str = "approach_grasp_40.yaml"  # the pick-up trial config every point starts from
-    video_trials: int = field(default=0, metadata={"range": (0, 10_000)})
-    sweeps: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    seed: Int = Field(0, ge=0, le=2**31 - 1)
+    trials: Int = Field(4, ge=1, le=10_000)  # per sweep point
+    base: Str = "approach_grasp_40.yaml"  # the pick-up trial config every point starts from
+    video_trials: Int = Field(0, ge=0, le=10_000)
+    sweeps: dict[str, tuple[Float, ...]] = Field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name, values in self.sweeps.items():
@@ -101,7 +103,7 @@ def displace_T_rc_ws(cal: Calibration, mm: float, seed: int) -> Calibration:
 FACTORS: dict[str, Factor] = {f.name: f for f in (
     Factor("pixel_noise_sigma", "[intensity levels]", 0.0, 100.0,
            sim=lambda s, v: _faults(s, pixel_noise_sigma=v)),
-    Factor("drop_probability", "[-]", 0.0, 0.95, sim=lambda s, v: _faults(s, drop_probability=v)),
+    Factor("drop_probability", "[-]", 0.0, 0.9, sim=lambda s, v: _faults(s, drop_probability=v)),  # the sim's range
     Factor("latency_s", "[s]", 0.0, 1.0, sim=lambda s, v: _faults(s, latency=v)),
     Factor("marker_occlusion_probability", "[-]", 0.0, 0.5,
            sim=lambda s, v: _faults(s, marker_occlusion_probability=v)),

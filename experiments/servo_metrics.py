@@ -1,7 +1,8 @@
 """What the servo did during one trial: the ablation's metrics (issue 7), from the streamed commands.
 
 `ServoRecorder` wraps the trial's controller (the task calls it exactly as it calls the controller) and
-keeps each controller step: time, target, setpoint, source, solver status and time, safety events.
+keeps each controller step: time (from the trial's clock), target, setpoint, source, solver status and
+time, safety events.
 `CommandStream` keeps every setpoint streamed to the arm (``servo_jp``), whoever made it (controller,
 Ruckig or the brake). `servo_metrics` turns both into the per-trial block of the ablation:
 
@@ -23,6 +24,7 @@ Ruckig or the brake). `servo_metrics` turns both into the per-trial block of the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,7 +37,7 @@ from servo.types import CommandSource, ServoCommand, ServoTarget
 
 Array = NDArray[np.float64]
 
-# Tracking counts as settled within 0.5 mm: half the 1 mm accuracy of a calibrated dVRK (psm.md), well
+# Tracking counts as settled within 0.5 mm: half the 1 mm accuracy of a calibrated dVRK (docs/reality-gap.md), well
 # under the 4 mm "miss" radius of the paper's scoring.
 SETTLE_TOLERANCE_M = 0.0005
 # A setpoint may exceed a limit by this much and still count as inside (float round-off of the filter).
@@ -54,20 +56,21 @@ class ServoStep:
 
 
 class ServoRecorder:
-    """A controller that records its own steps; everything else is the wrapped controller's."""
+    """A controller that records its own steps, stamped by `clock` (sim time [s], e.g. the world clock's
+    ``now``: the controller itself has no clock); everything else is the wrapped controller's."""
 
-    def __init__(self, controller: Controller) -> None:
+    def __init__(self, controller: Controller, clock: Callable[[], float]) -> None:
         self.inner = controller
+        self.clock = clock
         self.steps: list[ServoStep] = []
         self.brakes = 0
-        self.now = 0.0  # set by the harness before each tick (the controller has no clock)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
 
     def step(self, target: ServoTarget) -> ServoCommand:
         cmd = self.inner.step(target)
-        self.steps.append(ServoStep(self.now, np.array(target.p_rc), cmd.q.copy(), cmd.source,
+        self.steps.append(ServoStep(self.clock(), np.array(target.p_rc), cmd.q.copy(), cmd.source,
                                     cmd.solve_time_s, cmd.iterations, cmd.events))
         return cmd
 

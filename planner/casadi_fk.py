@@ -1,7 +1,7 @@
 """Symbolic forward kinematics of the PSM in CasADi, built from the same `PSMParams` and MDH formula.
 
 The PyPI wheel of Pinocchio has no ``pinocchio.casadi``, so the MPC and the grasp optimiser take their
-symbolic FK and Jacobians from here (../shared/notes/stack.md).
+symbolic FK and Jacobians from here (docs/stack.md).
 """
 
 from __future__ import annotations

@@ -116,7 +116,7 @@ def analytic_ik(psm: PSM, T: ArrayLike, q_ref: ArrayLike | None = None) -> NDArr
     The wrist-pitch point lies a_6 behind the tip, in the tip's plane normal to the wrist-yaw axis z_6,
     along the part of the tip position that is perpendicular to z_6 (the only choice with
     |wrist pitch| < 90 deg). From it come yaw, pitch and insertion (the paper's eq. (4)-(5), solution B;
-    ../shared/notes/psm.md), then roll, wrist pitch and wrist yaw from the axes of frames 4-6.
+    docs/psm.md), then roll, wrist pitch and wrist yaw from the axes of frames 4-6.
 
     The roll range exceeds 2 pi, so roll has aliases; the one nearest ``q_ref[3]`` (default 0) is chosen.
 

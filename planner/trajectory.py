@@ -1,7 +1,7 @@
 """Jerk-limited joint trajectories with Ruckig, chained through waypoints and sampled at a control rate.
 
 The PyPI Ruckig wheel sends intermediate-waypoint problems to a cloud service, which does not work
-offline (../shared/notes/stack.md), so a path through waypoints is a chain of state-to-state segments:
+offline (docs/stack.md), so a path through waypoints is a chain of state-to-state segments:
 rest-to-rest by default, which is also the paper's three-step path (home, pre-grasp, grasp, home).
 
 The limits are the dVRK's ``move_jp`` velocity and acceleration limits from the PSM config, with the

@@ -27,5 +27,21 @@ class ControllerNotReset(ServoError):
     """`step` was called before `reset` gave the controller its starting setpoint."""
 
 
+class UnsupportedSolverVersion(ServoError):
+    """The installed QP solver is a version the MPC's fast path was not checked on (servo/qp.py).
+
+    The fast path calls the solver's compiled core directly; another version may change it silently, so
+    the controller refuses to start rather than solve differently.
+    """
+
+    def __init__(self, package: str, installed: str, supported: tuple[str, ...]) -> None:
+        self.package = package
+        self.installed = installed
+        self.supported = supported
+        super().__init__(f"{package} {installed} is installed; the MPC supports {package} "
+                         f"{' or '.join(supported)} only (pyproject.toml pins it). For another version, check "
+                         "it with tests/servo/test_mpc_qp.py and add it to servo.qp.OSQP_FAST_PATH_VERSIONS")
+
+
 class TaskInvariantError(ServoError):
     """The task state machine reached a state without the data it needs: a bug, reported loudly."""

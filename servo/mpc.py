@@ -1,17 +1,16 @@
 """Joint-velocity MPC: formulated in CasADi from the symbolic FK, solved by OSQP updated in place.
 
-The formulation is documented on `MPCProblem`; `MPCController` runs it at the control rate, falls back
-to the DLS law for any step OSQP does not solve, and passes every command through the safety filter.
+The formulation is documented on `MPCProblem`; `MPCController` solves it with `servo.qp.InPlaceQP` at the
+control rate, falls back to the DLS law for any step OSQP does not solve, and passes every command
+through the safety filter.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
-import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
@@ -21,17 +20,16 @@ from planner.kinematics import PSM
 from servo.config import MPCConfig, ServoConfig
 from servo.controller import Controller, Proposal
 from servo.dls import DLSLaw
+from servo.qp import OSQP_INFTY, InPlaceQP, osqp_settings
 from servo.safety import SafetyFilter
 from servo.types import CommandSource, ServoTarget
 
-OSQP_SOLVED = 1  # osqp.SolverStatus.OSQP_SOLVED; anything else (inaccurate, infeasible, ...) falls back
 # Sizes on which OSQP's tolerance acts for the cone [cos] and workspace [m] rows: eps 1e-3 of them is
 # 1e-5, a tenth of the default cone and workspace margins (1e-4), so an inexact solve stays inside.
 _CONE_SCALE = 0.01
 _WORKSPACE_SCALE_M = 0.01
 # Share of the acceleration limit the plan's steps after the first may use (see MPCProblem.__init__).
 _PLAN_ACCEL_SHARE = 0.9
-OSQP_INFTY = 1e30  # osqp.constant("OSQP_INFTY"): OSQP reads bounds at or beyond it as unbounded
 
 
 @dataclass(frozen=True)
@@ -318,43 +316,28 @@ class MPCController(Controller):
         cfg = config.mpc
         self.problem = MPCProblem(psm, cfg, self.safety, self.dt)
         self.fallback = DLSLaw(psm, config.dls, self.safety.v_max)
-        self._solver: osqp.OSQP | None = None
-        # The compiled solver behind the `osqp.OSQP` wrapper: its update/solve calls skip the wrapper's
-        # per-call copies, bound clipping and info namespace (~15 us a step); osqp is pinned (1.1.3).
-        self._ext: Any = None  # osqp.ext_builtin.OSQPSolver, once set up
-        self._settings = dict(verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter,
-                              check_termination=cfg.check_termination, polishing=cfg.polishing,
-                              scaling=cfg.scaling, warm_starting=True)
+        self._qp = InPlaceQP(osqp_settings(cfg))
         self._cold = True
 
     def _on_reset(self) -> None:
         self._cold = True
-        if self._solver is not None:  # a new start: do not warm-start from the previous run's plan
-            self._solver.warm_start(x=np.zeros(self.problem.n_vars), y=np.zeros(self.problem.n_rows))
+        self._qp.cold_start(self.problem.n_vars, self.problem.n_rows)  # a new start: not the previous run's plan
 
     def _rotation(self, q: NDArray[np.float64], target: ServoTarget) -> NDArray[np.float64] | None:
         return None if target.R_rc is None else self.safety.tip_pose_rotation(q)
 
     def _propose(self, q: NDArray[np.float64], qd: NDArray[np.float64], target: ServoTarget) -> Proposal:
         P_nz, g, A_nz, lo, hi = self.problem.evaluate(q, qd, target, self._rotation(q, target))
-        if self._solver is None:
-            self._solver = osqp.OSQP()
-            self._solver.setup(self.problem.csc(self.problem.P_sparsity, P_nz), g,
-                               self.problem.csc(self.problem.A_sparsity, A_nz), lo, hi, **self._settings)
-            self._ext = self._solver._solver
-        else:  # in place: the sparsity never changes (bounds are within +-OSQP_INFTY, see MPCProblem)
-            self._ext.update_data_vec(q=g, l=lo, u=hi)
-            self._ext.update_data_mat(P_x=P_nz, P_i=None, A_x=A_nz, A_i=None)
+        if self._qp.is_setup:  # in place: the sparsity never changes (bounds within +-OSQP_INFTY, see MPCProblem)
+            self._qp.update(P_nz, g, A_nz, lo, hi)
+        else:
+            self._qp.setup(self.problem.csc(self.problem.P_sparsity, P_nz), g,
+                           self.problem.csc(self.problem.A_sparsity, A_nz), lo, hi)
         # The first solve after a reset has no warm start: allow it more ADMM iterations.
-        if self._cold:
-            self._solver.update_settings(max_iter=self.config.mpc.cold_start_max_iter)
-        self._ext.solve()  # the status is checked below; failures fall back
-        if self._cold:
-            self._solver.update_settings(max_iter=self.config.mpc.max_iter)
-            self._cold = False
-        info = self._ext.info
-        if info.status_val == OSQP_SOLVED:
-            u0 = self.problem.first_velocity(self._ext.solution.x)
+        sol = self._qp.solve(self.config.mpc.cold_start_max_iter if self._cold else None)
+        self._cold = False
+        if sol.solved:
+            u0 = self.problem.first_velocity(sol.x)
             if np.isfinite(u0).all():
-                return Proposal(u0.copy(), CommandSource.MPC, info.status, info.iter)
-        return Proposal(self.fallback.velocity(q, target), CommandSource.DLS_FALLBACK, info.status, info.iter)
+                return Proposal(u0.copy(), CommandSource.MPC, sol.status, sol.iterations)
+        return Proposal(self.fallback.velocity(q, target), CommandSource.DLS_FALLBACK, sol.status, sol.iterations)

@@ -1,4 +1,4 @@
-"""The pick-up task as an explicit state machine: the paper's protocol (Sec. III-D, IV-A; design.md).
+"""The pick-up task as an explicit state machine: the paper's protocol (Sec. III-D, IV-A; docs/architecture.md).
 
 HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE, or FAILED.
 
@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 from typing import Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
 
 from estimation.state import NeedleEstimate, TrackStatus
 from planner.checks import as_transform, as_vector
@@ -36,8 +37,8 @@ from planner.errors import ConfigError, PlannerError, Unreachable
 from planner.frames import transform
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
+from planner.schema import Float, config_dataclass
 from planner.trajectory import JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
-from servo.config import check_ranges
 from servo.controller import Controller
 from servo.errors import TaskInvariantError
 from servo.pbvs import FOLLOW_OFFSET_WS, pbvs_error
@@ -69,36 +70,30 @@ class TaskState(StrEnum):
 TERMINAL = (TaskState.DONE, TaskState.FAILED)
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class TaskConfig:
-    follow_offset_ws: tuple[float, ...] = FOLLOW_OFFSET_WS  # [m] the paper's 2.5 cm along ws z
-    follow_point_needle: tuple[float, ...] = (0.0, 0.0, 0.0)  # [m] point followed, in the needle frame
-    still_hold_s: float = field(default=0.5, metadata={"range": (0.0, 60.0)})  # still flag must hold
+    follow_offset_ws: tuple[Float, Float, Float] = FOLLOW_OFFSET_WS  # [m] the paper's 2.5 cm along ws z
+    follow_point_needle: tuple[Float, Float, Float] = (0.0, 0.0, 0.0)  # [m] point followed, in the needle frame
+    still_hold_s: Float = Field(0.5, ge=0.0, le=60.0)  # still flag must hold
     # An estimate older than this is stale: 3 frames at the paper's 25 Hz stream.
-    max_estimate_age_s: float = field(default=0.12, metadata={"range": (0.0, 10.0)})
-    jaw_open_rad: float = field(default=1.047, metadata={"range": (-0.698, 1.396)})  # 60 deg
-    jaw_closed_rad: float = field(default=-0.349, metadata={"range": (-0.698, 1.396)})  # dVRK grips at -20 deg
-    jaw_settle_s: float = field(default=0.3, metadata={"range": (0.0, 10.0)})
-    lift_m: float = field(default=0.010, metadata={"range": (0.0, 0.05)})  # the paper's 10 mm check lift
-    lift_hold_s: float = field(default=1.0, metadata={"range": (0.0, 60.0)})
+    max_estimate_age_s: Float = Field(0.12, ge=0.0, le=10.0)
+    jaw_open_rad: Float = Field(1.047, ge=-0.698, le=1.396)  # 60 deg
+    jaw_closed_rad: Float = Field(-0.349, ge=-0.698, le=1.396)  # dVRK grips at -20 deg
+    jaw_settle_s: Float = Field(0.3, ge=0.0, le=10.0)
+    lift_m: Float = Field(0.010, ge=0.0, le=0.05)  # the paper's 10 mm check lift
+    lift_hold_s: Float = Field(1.0, ge=0.0, le=60.0)
     # The lift takes at least this long [s] (10 mm at <= ~7 mm/s mean): with a marker under the jaws the
     # tracker follows two markers, and the dVRK-limited lift (~0.3 s, ~40 mm/s peak, ~1.6 mm per 25 Hz
     # frame) outran its association in the reality-gap runs (the estimate coasted, then was lost).
-    lift_min_duration_s: float = field(default=1.5, metadata={"range": (0.0, 60.0)})
+    lift_min_duration_s: Float = Field(1.5, ge=0.0, le=60.0)
     # The needle must rise with the tool within this [m]: half the 10 mm lift, the midpoint between a held
     # needle (rises 10 mm: off by 0) and a dropped or left one (rises <= 0: off by >= 10 mm). 3 mm (3x the
     # still estimate's depth noise) failed held grasps in the reality-gap runs: the pose fit changes when the
     # jaws and the lift change which parts of the markers are seen (estimates off by 3-8 mm before vs after).
-    verify_tolerance_m: float = field(default=0.005, metadata={"range": (1e-4, 0.05)})
-    replan_wait_s: float = field(default=0.5, metadata={"range": (0.0, 60.0)})  # after an unreachable plan
-    follow_timeout_s: float = field(default=120.0, metadata={"range": (0.1, 3600.0)})
-    motion_timeout_s: float = field(default=20.0, metadata={"range": (0.1, 3600.0)})  # each trajectory state
-
-    def __post_init__(self) -> None:
-        check_ranges(self, "task.")
-        for name in ("follow_offset_ws", "follow_point_needle"):
-            if len(getattr(self, name)) != 3:
-                raise ConfigError(f"task.{name}", getattr(self, name), "3 numbers [m]")
+    verify_tolerance_m: Float = Field(0.005, ge=1e-4, le=0.05)
+    replan_wait_s: Float = Field(0.5, ge=0.0, le=60.0)  # after an unreachable plan
+    follow_timeout_s: Float = Field(120.0, ge=0.1, le=3600.0)
+    motion_timeout_s: Float = Field(20.0, ge=0.1, le=3600.0)  # each trajectory state
 
 
 class GraspPlanLike(Protocol):

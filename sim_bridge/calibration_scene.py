@@ -5,12 +5,13 @@ the extrinsics).
 Board frame (OpenCV's): origin at the first inner corner, corner (i, j) at ``(i s, j s, 0)``, printed face
 toward +z; `object_points` lists corners in `cv2.findChessboardCorners` order (x fastest). While a
 session is active the needle and the assistant's grasper are parked out of view; `close` (or
-`SimWorld.reset`) brings the bench back.
+`SimWorld.reset`) brings the bench back. Open one with `SimWorld.calibration_session()`.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from enum import StrEnum
 
 import mujoco
@@ -18,10 +19,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.frames import quat_wxyz, rot_axis_angle, transform
-from sim_bridge.config import BoardSpec
+from sim_bridge.config import BoardSpec, SimConfig
+from sim_bridge.grasper import AssistantGrasper
+from sim_bridge.ground_truth import GroundTruth
+from sim_bridge.handles import BenchIds, MjHandles, SimTime
 from sim_bridge.interfaces import StereoFrame
 from sim_bridge.scene import EXTRINSIC_BOARD, INK_HEIGHT, PARKED_POSITION, STEREO_BOARD
-from sim_bridge.world import SimWorld
 
 Array = NDArray[np.float64]
 
@@ -39,12 +42,25 @@ class BoardKind(StrEnum):
 
 
 class CalibrationSession:
-    def __init__(self, world: SimWorld) -> None:
-        self._w = world
-        self._m = world.env.sim.model._model
-        self._d = world.env.sim.data._data
-        self._specs = {BoardKind.STEREO: world.cfg.calibration.stereo_board,
-                       BoardKind.EXTRINSIC: world.cfg.calibration.extrinsic_board}
+    """Boards in view of the endoscope (`capture_now(apply_faults)` renders a stereo pair now), poses read
+    from `ground_truth`; `reset_bench` (the world's reset) runs on `close`. Construction parks the needle
+    and the assistant's grasper out of view. Built by `SimWorld.calibration_session`."""
+
+    def __init__(self, *, mj: MjHandles, ids: BenchIds, cfg: SimConfig, ground_truth: GroundTruth,
+                 capture_now: Callable[[bool], StereoFrame], grasper: AssistantGrasper, clock: SimTime,
+                 reset_bench: Callable[[], None]) -> None:
+        self._m = mj.model
+        self._d = mj.data
+        self._ids = ids
+        self._gt = ground_truth
+        self._capture_now = capture_now
+        self._grasper = grasper
+        self._clock = clock
+        self._reset_bench = reset_bench
+        self._T_world_ws = cfg.workspace.T_world_ws
+        self._fovy = cfg.camera.fovy
+        self._specs = {BoardKind.STEREO: cfg.calibration.stereo_board,
+                       BoardKind.EXTRINSIC: cfg.calibration.extrinsic_board}
         self._bodies = {BoardKind.STEREO: STEREO_BOARD, BoardKind.EXTRINSIC: EXTRINSIC_BOARD}
         self._park_needle()
 
@@ -67,7 +83,7 @@ class CalibrationSession:
         self.place_board(kind, transform(np.eye(3), np.array(PARKED_POSITION)))
 
     def T_world_board(self, kind: BoardKind) -> Array:
-        return self._w.ground_truth.T_world_board(kind.value)
+        return self._gt.T_world_board(kind.value)
 
     def capture(self, kind: BoardKind, T_world_board: Array, apply_faults: bool = True) -> StereoFrame:
         """Place the board of `kind` and render a stereo pair now (the other board is parked)."""
@@ -75,13 +91,13 @@ class CalibrationSession:
             if other is not kind:
                 self.park_board(other)
         self.place_board(kind, T_world_board)
-        return self._w.camera.capture_now(apply_faults=apply_faults)
+        return self._capture_now(apply_faults)
 
     def true_corner_pixels(self, kind: BoardKind, side: str) -> Array:
         """(N, 2) TRUE projections of the inner corners of the placed board [px] (ground truth)."""
         T = self.T_world_board(kind)
         p = (T[:3, :3] @ self.object_points(kind).T).T + T[:3, 3]
-        return self._w.ground_truth.rig.project(p, side)[0]
+        return self._gt.rig.project(p, side)[0]
 
     def extrinsic_board_on_floor(self, position: tuple[float, float] = (0.035, 0.015),
                                  yaw: float = math.radians(25.0)) -> Array:
@@ -91,12 +107,12 @@ class CalibrationSession:
         s = self._specs[BoardKind.EXTRINSIC]
         T_ws_board = transform(rot_axis_angle(np.array([0.0, 0.0, 1.0]), yaw),
                                np.array([position[0], position[1], s.thickness + INK_HEIGHT]))
-        return self._w.cfg.workspace.T_world_ws @ T_ws_board
+        return self._T_world_ws @ T_ws_board
 
     def random_stereo_poses(self, n: int, seed: int = 0) -> list[Array]:
         """`n` stereo-board poses facing the endoscope, all corners inside both images."""
         rng = np.random.default_rng(seed)
-        rig = self._w.ground_truth.rig
+        rig = self._gt.rig
         T_wl = rig.T_world_left
         s = self._specs[BoardKind.STEREO]
         centre = 0.5 * np.array([(s.squares_x - 2) * s.square, (s.squares_y - 2) * s.square, 0.0])
@@ -104,7 +120,7 @@ class CalibrationSession:
         poses: list[Array] = []
         while len(poses) < n:
             dist = rng.uniform(*STEREO_DISTANCE_RANGE)
-            lateral = rng.uniform(-0.3, 0.3, size=2) * dist * math.tan(0.5 * self._w.cfg.camera.fovy)
+            lateral = rng.uniform(-0.3, 0.3, size=2) * dist * math.tan(0.5 * self._fovy)
             R = np.diag([1.0, -1.0, -1.0])  # board z toward the camera, board x along camera x
             R = R @ rot_axis_angle(np.array([1.0, 0.0, 0.0]), rng.uniform(-STEREO_MAX_TILT, STEREO_MAX_TILT))
             R = R @ rot_axis_angle(np.array([0.0, 1.0, 0.0]), rng.uniform(-STEREO_MAX_TILT, STEREO_MAX_TILT))
@@ -118,12 +134,12 @@ class CalibrationSession:
         return poses
 
     def _park_needle(self) -> None:
-        g = self._w.grasper
+        g = self._grasper
         T_wg = transform(np.eye(3), NEEDLE_PARKED)
         g.follow(_Fixed(T_wg))
-        g.update(self._w.time)
+        g.update(self._clock.now())
         T_wn = T_wg @ np.linalg.inv(g.T_needle_grasper)
-        adr = self._w.env.needle_qpos_adr
+        adr = self._ids.needle_qpos_adr
         self._d.qpos[adr:adr + 3] = T_wn[:3, 3]
         self._d.qpos[adr + 3:adr + 7] = quat_wxyz(T_wn[:3, :3])
         mujoco.mj_forward(self._m, self._d)
@@ -132,7 +148,7 @@ class CalibrationSession:
         """Park the boards and reset the bench (needle back in the assistant's hand, time 0)."""
         for kind in BoardKind:
             self.park_board(kind)
-        self._w.reset()
+        self._reset_bench()
 
 
 class _Fixed:

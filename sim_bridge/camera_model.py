@@ -3,7 +3,7 @@
 MuJoCo renders a camera with a vertical field of view `fovy` and square pixels. In OpenCV's pixel
 convention (pixel centres at integer coordinates, the image spanning [-0.5, W - 0.5]) this is
 ``fx = fy = (H / 2) / tan(fovy / 2)``, ``cx = (W - 1) / 2``, ``cy = (H - 1) / 2``, no distortion.
-Camera frames are optical: z forward, x right, y down (design.md ``/ee``).
+Camera frames are optical: z forward, x right, y down (docs/frames.md ``ee``).
 """
 
 from __future__ import annotations

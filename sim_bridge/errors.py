@@ -1,35 +1,20 @@
 """Exceptions of `sim_bridge`: one root, and a subclass for each thing that can go wrong.
 
 Every error names what was wrong (the config key, joint, or resource), the offending value and what is
-allowed, so a caller can log it without re-deriving the context.
+allowed, so a caller can log it without re-deriving the context. A bad sim config value is the project's
+one `planner.errors.ConfigError`.
 """
 
 from __future__ import annotations
 
-from planner.errors import NeedlePickupError
+from planner.errors import ConfigError, NeedlePickupError
 
 
 class SimBridgeError(NeedlePickupError):
     """Root of every error raised by `sim_bridge`."""
 
 
-class SimConfigError(SimBridgeError, ValueError):
-    """A simulation or scene config value is missing, unknown, of the wrong type or impossible.
-
-    Attributes:
-        key_path: dotted path of the offending key, e.g. ``needle.wire_diameter``.
-        value: the offending value (``None`` if missing).
-        allowed: what is allowed.
-    """
-
-    def __init__(self, key_path: str, value: object, allowed: str) -> None:
-        self.key_path = key_path
-        self.value = value
-        self.allowed = allowed
-        super().__init__(f"sim config key {key_path!r} = {value!r}: expected {allowed}")
-
-
-class CameraCannotSeeNeedle(SimConfigError):
+class CameraCannotSeeNeedle(SimBridgeError, ConfigError):
     """The configured stereo endoscope does not have the whole needle in view (checked at construction)."""
 
 
@@ -60,3 +45,19 @@ class RenderError(SimBridgeError, RuntimeError):
 
 class SimStateError(SimBridgeError, RuntimeError):
     """An operation is not allowed in the simulator's current state (e.g. releasing twice, world closed)."""
+
+
+class InvalidEnvArgument(SimBridgeError, ValueError):
+    """A `PsmNeedleEnv` argument is outside what the bench supports.
+
+    Attributes:
+        name: the argument, e.g. ``camera_names``.
+        value: the offending value.
+        allowed: what is allowed.
+    """
+
+    def __init__(self, name: str, value: object, allowed: str) -> None:
+        self.name = name
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"PsmNeedleEnv argument {name!r} = {value!r}: expected {allowed}")

@@ -18,6 +18,7 @@ from enum import StrEnum
 import numpy as np
 
 from planner.frames import inverse, rotation_angle
+from sim_bridge.errors import SimStateError
 from sim_bridge.ground_truth import GroundTruth
 
 MISS_DISTANCE = 0.004  # [m] the paper: "the tip was within 4 mm of the needle"
@@ -55,6 +56,11 @@ def grasp_placement(gt: GroundTruth, jaw_length: float) -> GraspPlacement:
     return GraspPlacement(f, angle, float(zs[k]), float(dists[k]))
 
 
+def in_both_jaws(assistant_holding: bool, contacts_a: int, contacts_b: int) -> bool:
+    """The PSM alone holds the needle now: the assistant has let go and both blades touch the wire."""
+    return not assistant_holding and contacts_a > 0 and contacts_b > 0
+
+
 @dataclass(frozen=True)
 class HoldResult:
     held: bool
@@ -79,14 +85,15 @@ class HoldMonitor:
         self._drift = self._rot = 0.0
 
     def update(self) -> None:
-        assert self._T0 is not None, "call start() first"
+        if self._T0 is None:
+            raise SimStateError("HoldMonitor.update before start()")
         T = self._gt.T_tip_needle()
         self._drift = max(self._drift, float(np.linalg.norm(T[:3, 3] - self._T0[:3, 3])))
         self._rot = max(self._rot, rotation_angle(self._T0[:3, :3].T @ T[:3, :3]))
 
     def result(self) -> HoldResult:
         a, b = self._gt.jaw_needle_contacts()
-        held = (not self._gt.assistant_holding()) and a > 0 and b > 0 and self._drift < self._tol
+        held = in_both_jaws(self._gt.assistant_holding(), a, b) and self._drift < self._tol
         return HoldResult(held, self._drift, self._rot, a, b)
 
 

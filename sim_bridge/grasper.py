@@ -16,13 +16,13 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from planner.frames import frame_from_z_x, inverse, quat_wxyz, rot_axis_angle, transform
 from sim_bridge.config import GrasperConfig, NeedleConfig
 from sim_bridge.errors import SimStateError
+from sim_bridge.handles import MjHandles
 from sim_bridge.needle import NEEDLE_BODY, NeedleGeometry
 
 GRASPER_BODY = "assistant_grasper"
@@ -154,13 +154,11 @@ def grasper_weld(cfg: GrasperConfig, T_needle_grasper_: Array) -> ET.Element:
 class AssistantGrasper:
     """Runtime handle: drives the mocap body along a path and owns the hold/release of the weld."""
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, cfg: GrasperConfig,
-                 T_needle_grasper_: Array, T_world_grasper0: Array) -> None:
-        self._model = model
-        self._data = data
+    def __init__(self, mj: MjHandles, cfg: GrasperConfig, T_needle_grasper_: Array, T_world_grasper0: Array) -> None:
+        self._data = mj.data
         self._cfg = cfg
-        self._mocap = int(model.body(GRASPER_BODY).mocapid[0])
-        self._weld = int(model.equality(ASSISTANT_WELD).id)
+        self._mocap = int(mj.model.body(GRASPER_BODY).mocapid[0])
+        self._weld = int(mj.model.equality(ASSISTANT_WELD).id)
         self.T_needle_grasper = T_needle_grasper_
         self._T_home = T_world_grasper0
         self._path: GrasperPath = HoldStill(T_world_grasper0)

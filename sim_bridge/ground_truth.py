@@ -6,51 +6,55 @@ joints), the needle's pose, the true camera model and the calibration boards' po
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from planner.frames import inverse, transform
 from sim_bridge.camera_model import StereoRig
-from sim_bridge.needle import MARKER_GEOMS, NeedleGeometry
-from sim_bridge.psm_mjcf import JAW_GEOMS
-
-if TYPE_CHECKING:
-    from sim_bridge.world import SimWorld
+from sim_bridge.config import SimConfig
+from sim_bridge.contacts import jaw_needle_contacts
+from sim_bridge.errors import InvalidCommand
+from sim_bridge.grasper import AssistantGrasper
+from sim_bridge.handles import BenchIds, KinematicsSync, MjHandles, SimTime
+from sim_bridge.needle import NeedleGeometry
+from sim_bridge.scene import EXTRINSIC_BOARD, STEREO_BOARD
 
 Array = NDArray[np.float64]
 
 
 class GroundTruth:
-    def __init__(self, world: SimWorld) -> None:
-        self._w = world
-        self.needle_geometry = NeedleGeometry.from_config(world.cfg.needle)
-        self.rig: StereoRig = StereoRig.from_config(world.cfg.camera)
-        self.T_world_ws: Array = world.cfg.workspace.T_world_ws.copy()
-        m = world.env.sim.model._model
-        gprefix = world.env.robots[0].gripper["right"].naming_prefix
-        self._jaw_geoms = {m.geom(gprefix + g).id for g in JAW_GEOMS}
-        self._needle_geoms = {i for i in range(m.ngeom) if m.geom_bodyid[i] == world.env.needle_body}
-        self._marker_geoms = [m.geom(g).id for g in MARKER_GEOMS]
+    """Reads the TRUE state through the MuJoCo handles, refreshing the kinematics first (`kinematics`)."""
+
+    def __init__(self, mj: MjHandles, ids: BenchIds, kinematics: KinematicsSync, cfg: SimConfig,
+                 grasper: AssistantGrasper, clock: SimTime) -> None:
+        self._mj = mj
+        self._ids = ids
+        self._kinematics = kinematics
+        self._grasper = grasper
+        self._clock = clock
+        self.needle_geometry = NeedleGeometry.from_config(cfg.needle)
+        self.rig: StereoRig = StereoRig.from_config(cfg.camera)
+        self.T_world_ws: Array = cfg.workspace.T_world_ws.copy()
+        self._board_bodies = {"stereo": mj.model.body(STEREO_BOARD).id, "extrinsic": mj.model.body(EXTRINSIC_BOARD).id}
 
     @property
-    def _d(self):  # noqa: ANN202
-        self._w.sync_kinematics()
-        return self._w.env.sim.data._data
+    def _d(self) -> mujoco.MjData:
+        self._kinematics.sync()
+        return self._mj.data
 
     def _body(self, body_id: int) -> Array:
         d = self._d
         return transform(d.xmat[body_id].reshape(3, 3).copy(), d.xpos[body_id].copy())
 
     def time(self) -> float:
-        return self._w.time
+        return self._clock.now()
 
     def T_world_rc(self) -> Array:
-        return self._body(self._w.env.rcm_body)
+        return self._body(self._ids.rcm_body)
 
     def T_world_tip(self) -> Array:
-        d, s = self._d, self._w.env.tip_site
+        d, s = self._d, self._ids.tip_site
         return transform(d.site_xmat[s].reshape(3, 3).copy(), d.site_xpos[s].copy())
 
     def T_rc_tip(self) -> Array:
@@ -61,13 +65,13 @@ class GroundTruth:
         return inverse(self.T_world_rc()) @ self.T_world_ws
 
     def q_true(self) -> Array:
-        return self._d.qpos[self._w.env.arm_qpos_adr].copy()
+        return self._d.qpos[self._ids.arm_qpos_adr].copy()
 
     def jaw_angle(self) -> float:
-        return float(self._d.qpos[self._w.env.jaw_qpos_adr].sum())
+        return float(self._d.qpos[self._ids.jaw_qpos_adr].sum())
 
     def T_world_needle(self) -> Array:
-        return self._body(self._w.env.needle_body)
+        return self._body(self._ids.needle_body)
 
     def T_tip_needle(self) -> Array:
         return inverse(self.T_world_tip()) @ self.T_world_needle()
@@ -85,25 +89,15 @@ class GroundTruth:
         return self.rig.T_world_left if side == "left" else self.rig.T_world_right
 
     def assistant_holding(self) -> bool:
-        return self._w.grasper.is_holding
+        return self._grasper.is_holding
 
     def jaw_needle_contacts(self) -> tuple[int, int]:
         """Number of active contacts between the needle and (blade a, blade b)."""
-        d = self._d
-        a_id, b_id = sorted(self._jaw_geoms)
-        n_a = n_b = 0
-        for k in range(d.ncon):
-            c = d.contact[k]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            other = g2 if g1 in self._needle_geoms else (g1 if g2 in self._needle_geoms else -1)
-            if other == a_id:
-                n_a += 1
-            elif other == b_id:
-                n_b += 1
-        return n_a, n_b
+        return jaw_needle_contacts(self._d, self._ids)
 
     def T_world_board(self, kind: str) -> Array:
-        from sim_bridge.scene import EXTRINSIC_BOARD, STEREO_BOARD
-
-        body = STEREO_BOARD if kind == "stereo" else EXTRINSIC_BOARD
-        return self._body(self._w.env.sim.model._model.body(body).id)
+        """The pose of the calibration board `kind` ("stereo" or "extrinsic")."""
+        body = self._board_bodies.get(kind)
+        if body is None:
+            raise InvalidCommand(f"calibration board kind {kind!r}: expected one of {sorted(self._board_bodies)}")
+        return self._body(body)

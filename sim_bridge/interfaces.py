@@ -1,6 +1,6 @@
 """What the control loop may see of the world: the arm, its jaw, the stereo camera and the clock.
 
-These are Protocols with CRTK names (../shared/notes/psm.md), so a ROS/dVRK adapter can replace the
+These are Protocols with CRTK names (docs/psm.md), so a ROS/dVRK adapter can replace the
 simulator without touching servo/, planner/ or estimation/. Values are SI, joint order is the kinematic
 config's, poses are ``T_rc_tip`` (the PSM base frame is the RCM). Ground truth is NOT part of these
 interfaces (see `sim_bridge.ground_truth`, for scoring only).

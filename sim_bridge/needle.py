@@ -1,6 +1,6 @@
 """The suture needle: a 1/2-circle steel wire of capsules with three green marker sleeves.
 
-Needle frame (design.md): origin at the circle centre, z along the plane normal, x toward the TAIL MARKER.
+Needle frame (docs/frames.md): origin at the circle centre, z along the plane normal, x toward the TAIL MARKER.
 A point of the arc is named by its arc fraction from the tip, ``f`` (0 = tip, 1 = tail). The arc angle in
 the needle frame is ``phi(f) = (f_tail_marker - f) * pi``: the tail marker lies on +x, the arc bulges
 through +y, and the tip sits at ``phi = f_tail_marker * pi``.

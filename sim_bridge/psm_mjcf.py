@@ -21,11 +21,11 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from planner.errors import ConfigError
 from planner.frames import quat_wxyz
 from planner.mdh import link_entries
 from planner.psm_params import JointType, PSMParams
 from sim_bridge.config import ArmConfig, ContactConfig, JawDynamics
-from sim_bridge.errors import SimConfigError
 
 TIP_SITE = "tool_tip"
 EEF_BODY = "right_hand"
@@ -33,6 +33,7 @@ JAW_JOINTS = ("jaw_blade_a", "jaw_blade_b")
 JAW_GEOMS = ("jaw_blade_a_pad", "jaw_blade_b_pad")
 JAW_TENDON = "jaw_angle"  # fixed tendon q_a + q_b = the jaw angle [rad]
 JAW_SERVO = "servo_jaw"
+GRIP_SITE = "grip_site"  # the middle of the jaws (robosuite's gripper site of that name)
 # The blade-symmetry constraint: time constant 2 ms (>= 2 timesteps at 1 ms), critically damped.
 JAW_SYMMETRY_SOLREF = (0.002, 1.0)
 
@@ -43,7 +44,7 @@ BOARD_BITS = 4
 
 SHAFT_RADIUS = 0.0042  # [m] the 8.4 mm EndoWrist shaft (visual)
 CANNULA_RADIUS = 0.0045  # [m] visual
-CANNULA_PAST_RCM = 0.025  # [m] psm.md: the cannula tip is about 25 mm past the RCM
+CANNULA_PAST_RCM = 0.025  # [m] docs/psm.md: the cannula tip is about 25 mm past the RCM
 CANNULA_BEHIND_RCM = 0.06  # [m] drawn length behind the RCM (visual)
 WRIST_RADIUS = 0.002  # [m] visual clevis
 ARM_RGBA = "0.25 0.27 0.30 1"
@@ -71,7 +72,7 @@ def check_arm_config(params: PSMParams, arm: ArmConfig) -> None:
     """The dynamics config must name exactly the kinematic config's joints, in chain order."""
     names = tuple(j.name for j in params.joints)
     if arm.link_names != names:
-        raise SimConfigError("arm.links", list(arm.link_names), f"one entry per joint, in chain order: {list(names)}")
+        raise ConfigError("arm.links", list(arm.link_names), f"one entry per joint, in chain order: {list(names)}")
 
 
 def arm_element(params: PSMParams, arm: ArmConfig) -> ET.Element:
@@ -150,7 +151,7 @@ def jaw_element(params: PSMParams, jaw: JawDynamics, contact: ContactConfig) -> 
     body = ET.SubElement(world, "body", name="jaws", pos="0 0 0")
     ET.SubElement(body, "site", name="ft_frame", pos="0 0 0", size="0.0005", rgba="1 0 0 0", group="3")
     eef = ET.SubElement(body, "body", name="eef", pos=_fmt([0.0, 0.0, 0.5 * length]))
-    ET.SubElement(eef, "site", name="grip_site", pos="0 0 0", size="0.0005", rgba="1 0 0 0", group="3")
+    ET.SubElement(eef, "site", name=GRIP_SITE, pos="0 0 0", size="0.0005", rgba="1 0 0 0", group="3")
     ET.SubElement(eef, "site", name="grip_site_cylinder", pos="0 0 0", size="0.0002 0.01", type="cylinder",
                   rgba="0 1 0 0", group="3")
     lo, hi = 0.5 * params.jaw.lower, 0.5 * params.jaw.upper

@@ -1,6 +1,6 @@
 """robosuite registration of the dVRK PSM (robot model `DvrkPsm`) and its jaws (gripper model `PsmJaws`).
 
-Recipe: ../shared/notes/stack.md. robosuite builds robot and gripper models by registered class name
+Recipe: docs/stack.md. robosuite builds robot and gripper models by registered class name
 with only an ``idn`` argument, so the MJCF they load is GENERATED from the `ModelBuild` that is current
 (`building`), or from the default configs when none is. Each build writes its XML into a private temporary
 directory. The arm's actuators are MuJoCo position servos (not robosuite's torque controllers): the

@@ -11,18 +11,17 @@ Measurements are the TRUE joints mapped back through the reality gap (what the e
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planner.kinematics import PSM
+from planner.psm_params import JawSpec, PSMParams
 from sim_bridge.errors import InvalidCommand, JointLimitViolation
+from sim_bridge.handles import BenchIds, MjHandles, SimTime
 from sim_bridge.interfaces import CartesianState, JointState
+from sim_bridge.reality_gap import JointGap
 from sim_bridge.trajectory import QuinticMove
-
-if TYPE_CHECKING:
-    from sim_bridge.world import SimWorld
 
 JAW_NAME = ("jaw",)
 
@@ -40,17 +39,22 @@ def _as_command(x: ArrayLike, size: int, what: str) -> NDArray[np.float64]:
 
 
 class SimJaw:
-    """The jaw angle [rad] = sum of the two blade joints; below 0 squeezes."""
+    """The jaw angle [rad] = sum of the two blade joints; below 0 squeezes.
 
-    def __init__(self, world: SimWorld) -> None:
-        self._w = world
-        jaw = world.params.jaw
+    `targets` is the env's servo-target vector (arm joints, then the jaw); the jaw writes its last entry.
+    """
+
+    def __init__(self, mj: MjHandles, ids: BenchIds, targets: NDArray[np.float64], jaw: JawSpec, clock: SimTime,
+                 velocity_feedforward: bool) -> None:
+        self._d = mj.data
+        self._ids = ids
+        self._targets = targets
+        self._clock = clock
         self.lower, self.upper = jaw.lower, jaw.upper
         self._vmax = np.array([jaw.max_velocity])
         self._amax = np.array([jaw.max_acceleration])
-        env = world.env
-        self._ff = float(env.servo_kv[-1] / env.servo_kp[-1]) if world.cfg.arm.velocity_feedforward else 0.0
-        self._setpoint = float(env.action_targets[-1])
+        self._ff = float(ids.servo_kv[-1] / ids.servo_kp[-1]) if velocity_feedforward else 0.0
+        self._setpoint = float(targets[-1])
         self._traj: QuinticMove | None = None
         self._last_servo_tick = -10
 
@@ -61,33 +65,33 @@ class SimJaw:
         return a
 
     def measured_js(self) -> JointState:
-        env = self._w.env
-        d = env.sim.data._data
-        q = np.array([d.qpos[env.jaw_qpos_adr].sum()])
-        v = np.array([d.qvel[env.jaw_dof_adr].sum()])
-        return JointState(JAW_NAME, q, v, np.array([d.actuator_force[env.jaw_ctrl]]), self._w.time)
+        d, ids = self._d, self._ids
+        q = np.array([d.qpos[ids.jaw_qpos_adr].sum()])
+        v = np.array([d.qvel[ids.jaw_dof_adr].sum()])
+        return JointState(JAW_NAME, q, v, np.array([d.actuator_force[ids.jaw_ctrl]]), self._clock.now())
 
     def setpoint_js(self) -> JointState:
-        return JointState(JAW_NAME, np.array([self._setpoint]), np.zeros(1), np.zeros(1), self._w.time)
+        return JointState(JAW_NAME, np.array([self._setpoint]), np.zeros(1), np.zeros(1), self._clock.now())
 
     def servo_jp(self, angle: float) -> None:
         a = self._check(angle)
         self._traj = None
-        tick = self._w.tick_index
-        v = (a - self._setpoint) / self._w.period if self._last_servo_tick == tick - 1 else 0.0
+        tick = self._clock.tick_index
+        v = (a - self._setpoint) / self._clock.period if self._last_servo_tick == tick - 1 else 0.0
         self._last_servo_tick = tick
         self._apply(a, v)
 
     def move_jp(self, angle: float) -> None:
         a = self._check(angle)
-        self._traj = QuinticMove.plan(np.array([self._setpoint]), np.array([a]), self._w.time, self._vmax, self._amax)
+        self._traj = QuinticMove.plan(np.array([self._setpoint]), np.array([a]), self._clock.now(), self._vmax,
+                                      self._amax)
 
     def is_busy(self) -> bool:
         return self._traj is not None
 
     def _apply(self, a: float, v: float) -> None:
         self._setpoint = a
-        self._w.env.action_targets[-1] = a + self._ff * v
+        self._targets[-1] = a + self._ff * v
 
     def _before_step(self, t_next: float) -> None:
         if self._traj is not None:
@@ -98,28 +102,35 @@ class SimJaw:
 
     def _reset(self) -> None:
         self._traj = None
-        self._setpoint = float(self._w.env.action_targets[-1])
+        self._setpoint = float(self._targets[-1])
         self._last_servo_tick = -10
 
 
 class SimArm:
-    """The simulated PSM: `servo_jp` streams at the control rate; `move_jp` runs a quintic trajectory."""
+    """The simulated PSM: `servo_jp` streams at the control rate; `move_jp` runs a quintic trajectory.
 
-    def __init__(self, world: SimWorld) -> None:
-        self._w = world
-        p = world.params
+    It reads the joints through `mj` and `ids` and writes the servo targets into `targets` (the env's
+    action vector, TRUE joint coordinates: arm joints then the jaw), mapping through the reality `gap`.
+    """
+
+    def __init__(self, mj: MjHandles, ids: BenchIds, targets: NDArray[np.float64], params: PSMParams,
+                 gap: JointGap, clock: SimTime, velocity_feedforward: bool) -> None:
+        self._d = mj.data
+        self._ids = ids
+        self._targets = targets
+        self._clock = clock
+        p = params
         self._nominal = PSM(p)
         self._names = tuple(j.name for j in p.joints)
         self._lower = [j.lower for j in p.joints]
         self._upper = [j.upper for j in p.joints]
         self._vmax = np.array([j.max_velocity for j in p.joints])
         self._amax = np.array([j.max_acceleration for j in p.joints])
-        env = world.env
         n = len(self._names)
-        self._ff = (env.servo_kv[:n] / env.servo_kp[:n]) if world.cfg.arm.velocity_feedforward else np.zeros(n)
-        self._gap = world.gap
-        self._jaw = SimJaw(world)
-        self._setpoint = world.gap.to_measured(env.action_targets[:-1].copy())
+        self._ff = (ids.servo_kv[:n] / ids.servo_kp[:n]) if velocity_feedforward else np.zeros(n)
+        self._gap = gap
+        self._jaw = SimJaw(mj, ids, targets, p.jaw, clock, velocity_feedforward)
+        self._setpoint = gap.to_measured(targets[:-1].copy())
         self._setpoint_v = np.zeros(n)
         self._traj: QuinticMove | None = None
         self._last_servo_tick = -10
@@ -135,19 +146,18 @@ class SimArm:
     # ------------------------------------------------------------------------- measured
 
     def measured_js(self) -> JointState:
-        env = self._w.env
-        d = env.sim.data._data
-        q = self._gap.to_measured(d.qpos[env.arm_qpos_adr])
-        v = d.qvel[env.arm_dof_adr] / self._gap.scales
-        return JointState(self._names, q, v, d.actuator_force[env.arm_ctrl].copy(), self._w.time)
+        d, ids = self._d, self._ids
+        q = self._gap.to_measured(d.qpos[ids.arm_qpos_adr])
+        v = d.qvel[ids.arm_dof_adr] / self._gap.scales
+        return JointState(self._names, q, v, d.actuator_force[ids.arm_ctrl].copy(), self._clock.now())
 
     def setpoint_js(self) -> JointState:
         return JointState(self._names, self._setpoint.copy(), self._setpoint_v.copy(), np.zeros(len(self._names)),
-                          self._w.time)
+                          self._clock.now())
 
     def measured_cp(self) -> CartesianState:
         # Nominal FK of the measured joints (what the dVRK reports), from the one kinematic model.
-        return CartesianState(self._nominal.fk(self.measured_js().position), self._w.time)
+        return CartesianState(self._nominal.fk(self.measured_js().position), self._clock.now())
 
     # ------------------------------------------------------------------------- commands
 
@@ -161,14 +171,15 @@ class SimArm:
     def servo_jp(self, q: ArrayLike) -> None:
         qc = self._check(q)
         self._traj = None
-        tick = self._w.tick_index
-        v = (qc - self._setpoint) / self._w.period if self._last_servo_tick == tick - 1 else np.zeros(len(self._names))
+        tick = self._clock.tick_index
+        v = (qc - self._setpoint) / self._clock.period if self._last_servo_tick == tick - 1 \
+            else np.zeros(len(self._names))
         self._last_servo_tick = tick
         self._apply(qc, v)
 
     def move_jp(self, q: ArrayLike) -> None:
         qc = self._check(q)
-        self._traj = QuinticMove.plan(self._setpoint, qc, self._w.time, self._vmax, self._amax)
+        self._traj = QuinticMove.plan(self._setpoint, qc, self._clock.now(), self._vmax, self._amax)
 
     def is_busy(self) -> bool:
         return self._traj is not None
@@ -178,7 +189,7 @@ class SimArm:
     def _apply(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> None:
         self._setpoint = q
         self._setpoint_v = v
-        self._w.env.action_targets[:-1] = self._gap.to_true(q) + self._ff * self._gap.velocity_to_true(v)
+        self._targets[:-1] = self._gap.to_true(q) + self._ff * self._gap.velocity_to_true(v)
 
     def _before_step(self, t_next: float) -> None:
         if self._traj is not None:
@@ -190,7 +201,7 @@ class SimArm:
 
     def _reset(self) -> None:
         self._traj = None
-        self._setpoint = self._gap.to_measured(self._w.env.action_targets[:-1].copy())
+        self._setpoint = self._gap.to_measured(self._targets[:-1].copy())
         self._setpoint_v = np.zeros(len(self._names))
         self._last_servo_tick = -10
         self._jaw._reset()

@@ -9,20 +9,18 @@ never rendered (its `index` is skipped), Gaussian pixel noise is added, and the 
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING
 
 import cv2
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_bridge.config import CameraConfig
+from sim_bridge.handles import KinematicsSync, MjHandles, SimTime
 from sim_bridge.interfaces import StereoFrame
 from sim_bridge.needle import MARKER_GEOMS
 from sim_bridge.rendering import StereoRenderer
 from sim_bridge.scene import LEFT_CAMERA, RIGHT_CAMERA
-
-if TYPE_CHECKING:
-    from sim_bridge.world import SimWorld
 
 
 def add_pixel_noise(image: NDArray[np.uint8], sigma: float, rng: np.random.Generator) -> NDArray[np.uint8]:
@@ -42,20 +40,25 @@ def add_pixel_noise(image: NDArray[np.uint8], sigma: float, rng: np.random.Gener
 
 
 class SimCamera:
-    def __init__(self, world: SimWorld) -> None:
-        cfg = world.cfg.camera
-        self._w = world
+    """The stereo endoscope of `cfg`, rendering the state in `mj` (poses refreshed by `kinematics`) at sim
+    time `clock`; `episode_seed` seeds the faults as in `_fault_rng`."""
+
+    def __init__(self, mj: MjHandles, cfg: CameraConfig, kinematics: KinematicsSync, clock: SimTime,
+                 episode_seed: int | None) -> None:
+        self._mj = mj
+        self._kinematics = kinematics
+        self._clock = clock
         self._cfg = cfg
-        self._renderer = StereoRenderer(world.env.sim.model._model, cfg.width, cfg.height, (LEFT_CAMERA, RIGHT_CAMERA),
+        self._renderer = StereoRenderer(mj.model, cfg.width, cfg.height, (LEFT_CAMERA, RIGHT_CAMERA),
                                         cfg.msaa_samples, cfg.shadows)
         self._period = 1.0 / cfg.rate
-        self._next_due = self._first_due(world.time)
-        self._rng = self._fault_rng(world.episode_seed)
+        self._next_due = self._first_due(clock.now())
+        self._rng = self._fault_rng(episode_seed)
         self._pending: deque[StereoFrame] = deque()
         self._latest: StereoFrame | None = None
         self._index = 0
         self._streaming = True
-        model = world.env.sim.model._model
+        model = mj.model
         self._model = model
         self._marker_geoms = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in MARKER_GEOMS]
         self._occluded_for = [0] * len(MARKER_GEOMS)  # frames each marker stays hidden
@@ -86,11 +89,11 @@ class SimCamera:
 
     def capture_now(self, apply_faults: bool = True) -> StereoFrame:
         """Render the current state right away (calibration mode, tests); noise applies if `apply_faults`."""
-        self._w.sync_kinematics()
-        left, right = self._renderer.render_pair(self._w.env.sim.data._data)
+        self._kinematics.sync()
+        left, right = self._renderer.render_pair(self._mj.data)
         if apply_faults:
             left, right = self._noisy(left), self._noisy(right)
-        frame = StereoFrame(left, right, self._w.time, self._index)
+        frame = StereoFrame(left, right, self._clock.now(), self._index)
         self._index += 1
         return frame
 
@@ -158,4 +161,4 @@ class SimCamera:
         self._pending.clear()
         self._occluded_for = [0] * len(MARKER_GEOMS)
         self._latest = None
-        self._next_due = self._first_due(self._w.time)
+        self._next_due = self._first_due(self._clock.now())

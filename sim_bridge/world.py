@@ -9,6 +9,11 @@ One `tick` (= one control period, `SimClock.tick`):
 What the control loop may use: `arm` (ArmInterface), `camera` (CameraInterface), `clock`
 (ClockInterface). `grasper` is the assistant (the scenario, not the robot). `ground_truth` is for
 scoring only.
+
+SimWorld is the composition root: it builds `PsmNeedleEnv` with ``crtk_mode=True`` (no robosuite
+observables, reward or success inside `env.step`) and hands each part only the handles it uses
+(`sim_bridge.handles`: the MuJoCo model and data, the resolved ids, the sim time, the kinematics refresh)
+plus its config values, the PSM params and the reality gap. No part imports this module.
 """
 
 from __future__ import annotations
@@ -16,15 +21,15 @@ from __future__ import annotations
 from pathlib import Path
 from types import TracebackType
 
-import mujoco
-import numpy as np
-
 from planner.psm_params import PSMParams, load_psm_params
 from sim_bridge._robosuite import import_robosuite
+from sim_bridge.calibration_scene import CalibrationSession
 from sim_bridge.config import DEFAULT_SIM_CONFIG, SimConfig, load_sim_config
 from sim_bridge.errors import SimStateError
 from sim_bridge.grasper import AssistantGrasper
 from sim_bridge.ground_truth import GroundTruth
+from sim_bridge.handles import KinematicsSync, TickCounter
+from sim_bridge.interfaces import StereoFrame
 from sim_bridge.psm_mjcf import check_arm_config
 from sim_bridge.reality_gap import JointGap
 from sim_bridge.scene import LEFT_CAMERA
@@ -33,7 +38,7 @@ from sim_bridge.sim_camera import SimCamera
 
 
 class SimClock:
-    """Sim time: `tick` advances the world by one control period."""
+    """The control loop's `ClockInterface`: sim time; `tick` advances the world by one control period."""
 
     def __init__(self, world: SimWorld) -> None:
         self._w = world
@@ -50,7 +55,8 @@ class SimClock:
 
 
 class SimWorld:
-    """The simulated bench. Use as a context manager, or call `close`."""
+    """The simulated bench, and the one place that wires its parts: each part gets the narrow handles it
+    uses (`sim_bridge.handles`), never the world. Use as a context manager, or call `close`."""
 
     def __init__(self, cfg: SimConfig | str | Path | None = None) -> None:
         if cfg is None or isinstance(cfg, str | Path):
@@ -59,70 +65,67 @@ class SimWorld:
         self.params: PSMParams = load_psm_params(cfg.arm.kinematics)
         check_arm_config(self.params, cfg.arm)
         self.gap = JointGap.from_config(cfg.reality_gap, self.params)
-        self.period = 1.0 / cfg.physics.control_rate
-        self.tick_index = 0
+        self._ticks = TickCounter(1.0 / cfg.physics.control_rate)
+        self.period = self._ticks.period
         self.env = self._make_env()
         self.env.reset()
-        assert self.env.layout is not None
-        m, d = self.env.sim.model._model, self.env.sim.data._data
-        self.grasper = AssistantGrasper(m, d, cfg.grasper, self.env.layout.T_needle_grasper,
-                                        self.env.layout.T_world_grasper0)
-        self.arm = SimArm(self)
+        env = self.env
+        mj, ids = env.mj, env.ids
+        if mj is None or ids is None or env.assistant is None:
+            raise SimStateError("the robosuite env was not built (no model handles after reset)")
+        self._mj, self._ids = mj, ids
+        self._kinematics = KinematicsSync(mj, self._ticks)
+        self.grasper: AssistantGrasper = env.assistant
+        self.arm = SimArm(mj, ids, env.action_targets, self.params, self.gap, self._ticks,
+                          cfg.arm.velocity_feedforward)
         self.clock = SimClock(self)
-        self.ground_truth = GroundTruth(self)
+        self.ground_truth = GroundTruth(mj, ids, self._kinematics, cfg, self.grasper, self._ticks)
         self._camera: SimCamera | None = None
         self.episode_seed: int | None = None  # see `reset`
         self._closed = False
-        self._kinematics_tick = 0
 
     def _make_env(self):  # noqa: ANN202  (robosuite type)
         robosuite = import_robosuite()
-        import robosuite.macros as macros
 
         from sim_bridge.env import ENV_NAME
-        from sim_bridge.robosuite_models import GRIPPER_NAME, ROBOT_NAME, ModelBuild, building, controller_config
+        from sim_bridge.robosuite_models import GRIPPER_NAME, ROBOT_NAME, controller_config
 
         cfg = self.cfg
-        build = ModelBuild(self.params, cfg.arm, cfg.contact, self.gap.to_true(np.array(self.params.q_home)),
-                           cfg.arm.jaw.initial_angle)
-        saved = macros.SIMULATION_TIMESTEP
-        macros.SIMULATION_TIMESTEP = cfg.physics.timestep
-        try:
-            with building(build):
-                return robosuite.make(
-                    ENV_NAME, robots=ROBOT_NAME, gripper_types=GRIPPER_NAME, sim_config=cfg,
-                    arm_joint_names=tuple(j.name for j in self.params.joints),
-                    controller_configs=controller_config(), has_renderer=False, has_offscreen_renderer=False,
-                    use_camera_obs=False, render_camera=LEFT_CAMERA, camera_names=LEFT_CAMERA,
-                    control_freq=cfg.physics.control_rate, horizon=2**62, ignore_done=True, hard_reset=False,
-                    initialization_noise=None, lite_physics=True,
-                )
-        finally:
-            macros.SIMULATION_TIMESTEP = saved
+        # crtk_mode: the arm, camera and clock below drive the env; no observables, reward or success.
+        return robosuite.make(
+            ENV_NAME, robots=ROBOT_NAME, gripper_types=GRIPPER_NAME, sim_config=cfg, psm_params=self.params,
+            crtk_mode=True, use_object_obs=False, controller_configs=controller_config(), has_renderer=False,
+            has_offscreen_renderer=False, use_camera_obs=False, render_camera=LEFT_CAMERA, camera_names=LEFT_CAMERA,
+            control_freq=cfg.physics.control_rate, horizon=2**62, ignore_done=True, hard_reset=False,
+            initialization_noise=None, lite_physics=True,
+        )
 
     # ------------------------------------------------------------------------- time
 
     @property
+    def tick_index(self) -> int:
+        """Control ticks since the last reset."""
+        return self._ticks.tick_index
+
+    @property
     def time(self) -> float:
         """Sim time [s] (control ticks x period, exact)."""
-        return self.tick_index * self.period
+        return self._ticks.now()
 
     def tick(self) -> None:
         if self._closed:
             raise SimStateError("the world is closed")
-        t_next = (self.tick_index + 1) * self.period
+        t_next = (self._ticks.tick_index + 1) * self.period
         self.arm._before_step(t_next)
         self.grasper.update(t_next)
         self.env.step(self.env.action_targets)
-        self.tick_index += 1
+        self._ticks.advance()
         if self._camera is not None:
-            self._camera._after_step(self.time)
+            self._camera._after_step(self._ticks.now())
 
     def sync_kinematics(self) -> None:
         """Make body/site poses match the current qpos (after `mj_step` they lag by one physics step)."""
-        if self._kinematics_tick != self.tick_index:
-            mujoco.mj_kinematics(self.env.sim.model._model, self.env.sim.data._data)
-            self._kinematics_tick = self.tick_index
+        self._kinematics.sync()
 
     def run_for(self, duration: float) -> None:
         """Advance `duration` [s] of sim time (whole ticks), with the current commands."""
@@ -135,8 +138,18 @@ class SimWorld:
     def camera(self) -> SimCamera:
         """The stereo endoscope; created (and streaming at its rate) on first use."""
         if self._camera is None:
-            self._camera = SimCamera(self)
+            self._camera = SimCamera(self._mj, self.cfg.camera, self._kinematics, self._ticks, self.episode_seed)
         return self._camera
+
+    def calibration_session(self) -> CalibrationSession:
+        """Calibration mode: parks the needle and the grasper; the session's `close` resets the world."""
+
+        def capture_now(apply_faults: bool) -> StereoFrame:
+            return self.camera.capture_now(apply_faults=apply_faults)  # the camera starts on first capture
+
+        return CalibrationSession(mj=self._mj, ids=self._ids, cfg=self.cfg, ground_truth=self.ground_truth,
+                                  capture_now=capture_now, grasper=self.grasper, clock=self._ticks,
+                                  reset_bench=self.reset)
 
     def reset(self, episode_seed: int | None = None) -> None:
         """Back to the initial state: arm at home, needle in the assistant's hand, time 0.
@@ -147,8 +160,8 @@ class SimWorld:
         """
         self.env.reset()
         self.episode_seed = episode_seed
-        self.tick_index = 0
-        self._kinematics_tick = 0
+        self._ticks.reset()
+        self._kinematics.mark_synced()
         self.grasper.reset()
         self.arm._reset()
         if self._camera is not None:

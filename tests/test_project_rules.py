@@ -11,7 +11,7 @@ REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("planner", "servo", "estimation", "sim_bridge", "experiments")
 SIMULATOR = ("mujoco", "robosuite")
 
-# DEVELOPERS.md: which project packages each package may import.
+# docs/architecture.md: which project packages each package may import.
 ALLOWED = {
     "experiments": {"servo", "planner", "estimation", "sim_bridge"},
     "servo": {"planner", "estimation"},
@@ -35,8 +35,14 @@ def _modules(path: Path) -> set[str]:
         if isinstance(node, ast.Import):
             names.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
+            names.update(f"{node.module}.{a.name}" for a in node.names)  # `from a import b` may name module a.b
     return names
+
+
+def _within(name: str, allowed: set[str]) -> bool:
+    """`name` is an allowed module or something inside one (``planner.frames.transform``)."""
+    parts = name.split(".")
+    return any(".".join(parts[:k]) in allowed for k in range(1, len(parts) + 1))
 
 
 def _imports(path: Path) -> set[str]:
@@ -51,7 +57,7 @@ def test_imports_point_one_way(package: str) -> None:
         assert not forbidden, f"{path.relative_to(REPO)} imports {sorted(forbidden)}"
         for (user, used_pkg), allowed in ONLY_MODULES.items():
             if package == user:
-                extra = {m for m in _modules(path) if m.split(".")[0] == used_pkg} - allowed
+                extra = {m for m in _modules(path) if m.split(".")[0] == used_pkg and not _within(m, allowed)}
                 assert not extra, f"{path.relative_to(REPO)} imports {sorted(extra)}; allowed: {sorted(allowed)}"
         if package in ("planner", "estimation", "servo"):
             sim = used & set(SIMULATOR)

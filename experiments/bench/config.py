@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from pydantic import Field
 
-@dataclass(frozen=True)
+from planner.schema import Float, Int, Str, config_dataclass
+
+
+@config_dataclass
 class Target:
     """Upper bounds on an item's median and/or p99, in `unit`; an omitted bound is not checked."""
 
     unit: Literal["us", "ms", "s"] = "us"
-    median_max: float = field(default=math.inf, metadata={"range": (0.0, 1e12)})
-    p99_max: float = field(default=math.inf, metadata={"range": (0.0, 1e12)})
-    source: str = ""
+    median_max: Float = Field(math.inf, ge=0.0, le=1e12)
+    p99_max: Float = Field(math.inf, ge=0.0, le=1e12)
+    source: Str = ""
 
     def as_json(self) -> dict[str, Any]:
         return {"unit": self.unit, "source": self.source,
@@ -27,11 +30,11 @@ class Target:
         return " and ".join(parts) + f" {self.unit}"
 
 
-@dataclass(frozen=True)
+@config_dataclass
 class BenchConfig:
     job: Literal["bench"]
-    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
-    repeats: int = field(default=3000, metadata={"range": (10, 10_000_000)})
-    quick_repeats: int = field(default=100, metadata={"range": (10, 10_000_000)})
-    warmup: int = field(default=200, metadata={"range": (0, 1_000_000)})
-    targets: dict[str, Target] = field(default_factory=dict)
+    seed: Int = Field(0, ge=0, le=2**31 - 1)
+    repeats: Int = Field(3000, ge=10, le=10_000_000)
+    quick_repeats: Int = Field(100, ge=10, le=10_000_000)
+    warmup: Int = Field(200, ge=0, le=1_000_000)
+    targets: dict[str, Target] = Field(default_factory=dict)

@@ -2,7 +2,7 @@
 
 The needle (what `estimation` delivers; the servo adapts it to `NeedleGeometry` + ``T_rc_needle``)
 ---------------------------------------------------------------------------------------------------
-Needle frame (design.md): origin at the circle centre, z along the plane normal, x toward the tail
+Needle frame (docs/frames.md): origin at the circle centre, z along the plane normal, x toward the tail
 marker. The arc runs counter-clockwise about z from the tail end (swage) to the tip, as in
 `estimation.needle` and `sim_bridge.needle`, so the sign of z encodes the arc direction. The tail end sits
 at the polar angle ``tail_end_angle`` (not 0 when x points at a tail *marker* away from the end)::
@@ -15,7 +15,7 @@ at the polar angle ``tail_end_angle`` (not 0 when x points at a tail *marker* aw
                   c ------>x---* s = 1, tail end (swage), held by the assistant's grasper
                 (centre)      (tail_end_angle = 0 drawn here)
 
-The tool-tip frame at the grasp (psm.md, checked against the DH chain)
+The tool-tip frame at the grasp (docs/psm.md, checked against the DH chain)
 ----------------------------------------------------------------------
 - The tip origin lies on the wrist-yaw axis, which is the jaw hinge (frame 6's origin, R_6_tip has no
   translation); z6 = -x_tip. The jaws (10 mm, `psm.params.jaw.length`) extend from the hinge along +z_tip
@@ -84,7 +84,7 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
-# Largest needle radius accepted [m]: 10x a common suture needle (10-13 mm, psm.md); beyond it a number is
+# Largest needle radius accepted [m]: 10x a common suture needle (10-13 mm, docs/estimation.md); beyond it a number is
 # almost certainly in mm, not m.
 MAX_NEEDLE_RADIUS = 0.1
 

@@ -17,8 +17,9 @@ from estimation.camera_io import (
     save_stereo_camera_info,
     save_stereo_opencv,
 )
-from estimation.errors import ConfigError, InvalidInput
+from estimation.errors import InvalidInput
 from planner import frames
+from planner.errors import ConfigError
 
 
 def _points(rng: np.random.Generator, n: int = 200) -> np.ndarray:

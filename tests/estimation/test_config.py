@@ -1,17 +1,19 @@
-"""Configuration files load, and every bad value is refused with its key path and allowed range."""
+"""Configuration files load, and every bad value is refused with its key path, the value and what is allowed."""
 
 from __future__ import annotations
 
 import ast
 import copy
+import dataclasses
+import re
 from pathlib import Path
 
 import pytest
 import yaml
 
 from estimation.config import CONFIG_DIR, DEFAULT_ESTIMATION_CONFIG, EstimationConfig, load_section
-from estimation.errors import ConfigError
 from estimation.needle import NeedleModel
+from planner.errors import ConfigError
 
 PACKAGE = Path(__file__).resolve().parents[2] / "estimation"
 
@@ -30,39 +32,63 @@ def test_shipped_configs_load() -> None:
 
 
 @pytest.mark.parametrize(
-    ("path", "value", "match"),
+    ("path", "value", "allowed"),
     [
-        (("filter", "lost_timeout"), -1.0, r"filter\.lost_timeout.*\(0, 60\] s"),
-        (("tracker", "pixel_sigma"), "0.3", r"tracker\.pixel_sigma.*a number"),
-        (("detector", "hue_min"), 200, r"detector\.hue_min.*\[0, 179\]"),
-        (("detector", "colour_order"), "bgra", r"detector\.colour_order.*bgr"),
-        (("detector", "hue_min"), 90, r"detector\.hue_min.*<= hue_max"),
-        (("stillness", "speed_exit"), 0.0005, r"stillness\.speed_exit.*>= speed_enter"),
-        (("tracker", "max_iterations"), 2.5, r"tracker\.max_iterations.*an integer"),
+        (("filter", "lost_timeout"), -1.0, r"^a number in \(0, 60\] s$"),  # out of range, with the unit
+        (("tracker", "pixel_sigma"), "0.3", r"^a number in \(0, 10\] px$"),  # a string is not a number
+        (("tracker", "gate_sigma"), True, r"^a number in \[1, 100\]$"),  # nor is a bool
+        (("tracker", "depth_max"), 1e9, r"^a number in \(0, 10\] m$"),
+        (("detector", "hue_min"), 200, r"^an integer in \[0, 179\]$"),
+        (("detector", "colour_order"), "bgra", r"^one of \['bgr', 'rgb'\]$"),
+        (("detector", "hue_min"), 90, r"^<= hue_max = 85$"),  # a rule between two keys
+        (("stillness", "speed_exit"), 0.0005, r"^>= speed_enter = 0.001$"),
+        (("tracker", "max_iterations"), 2.5, r"^an integer in \[1, 100\]$"),
+        (("tracker", "gate_sigmaa"), 4.0, r"^one of the known keys \['pixel_sigma', 'gate_sigma', .*\]$"),
     ],
 )
-def test_bad_values_name_key_and_range(path: tuple[str, str], value: object, match: str) -> None:
+def test_bad_values_name_key_value_and_range(path: tuple[str, str], value: object, allowed: str) -> None:
     raw = copy.deepcopy(_raw())
     raw[path[0]][path[1]] = value
-    with pytest.raises(ConfigError, match=match):
+    with pytest.raises(ConfigError) as info:
         load_section(EstimationConfig, raw, "estimation")
+    assert info.value.key_path == f"estimation.{path[0]}.{path[1]}"
+    assert info.value.value == value
+    assert re.search(allowed, info.value.allowed), info.value.allowed
 
 
-def test_missing_and_unknown_keys() -> None:
+def test_missing_key_and_a_section_that_is_not_a_mapping() -> None:
     raw = copy.deepcopy(_raw())
     del raw["filter"]["accel_psd"]
-    with pytest.raises(ConfigError, match=r"filter\.accel_psd.*present"):
+    with pytest.raises(ConfigError, match=r"'estimation\.filter\.accel_psd' = None: expected a value \(this key"):
         load_section(EstimationConfig, raw, "estimation")
     raw = copy.deepcopy(_raw())
-    raw["tracker"]["gate_sigmaa"] = 4.0
-    with pytest.raises(ConfigError, match=r"tracker\.gate_sigmaa"):
+    raw["stillness"] = [1, 2]
+    with pytest.raises(ConfigError, match=r"'estimation\.stillness' = \[1, 2\]: expected a mapping"):
         load_section(EstimationConfig, raw, "estimation")
 
 
-def test_unreadable_file(tmp_path) -> None:
+def test_file_errors_name_the_file(tmp_path) -> None:
     (tmp_path / "bad.yaml").write_text("estimation: [unclosed")
     with pytest.raises(ConfigError, match="readable YAML"):
         EstimationConfig.from_yaml(tmp_path / "bad.yaml")
+    (tmp_path / "other.yaml").write_text("detector: {}\n")
+    with pytest.raises(ConfigError, match=r"other\.yaml:estimation.*top-level 'estimation'"):
+        EstimationConfig.from_yaml(tmp_path / "other.yaml")
+    raw = copy.deepcopy(_raw())
+    raw["filter"]["lost_timeout"] = 0.0
+    (tmp_path / "range.yaml").write_text(yaml.safe_dump({"estimation": raw}))
+    with pytest.raises(ConfigError) as info:
+        EstimationConfig.from_yaml(tmp_path / "range.yaml")
+    assert info.value.key_path == f"{tmp_path / 'range.yaml'}:estimation.filter.lost_timeout"
+
+
+def test_direct_construction_is_checked_too() -> None:
+    cfg = EstimationConfig.from_yaml()
+    with pytest.raises(ConfigError) as info:
+        type(cfg.filter)(**{**cfg.filter.__dict__, "gate_probability": 0.4})
+    assert (info.value.key_path, info.value.value) == ("gate_probability", 0.4)
+    with pytest.raises(ConfigError):
+        dataclasses.replace(cfg.detector, hue_max=10)  # below hue_min: replace re-validates
 
 
 # The developer guide's import rule: estimation never imports the project's other packages or the simulator;

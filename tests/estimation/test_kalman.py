@@ -222,7 +222,7 @@ def test_pixel_update_tracks_a_moving_needle(rig: StereoRig, model: NeedleModel,
 
 def test_filter_config_is_validated() -> None:
     from estimation.config import load_section
-    from estimation.errors import ConfigError
+    from planner.errors import ConfigError
 
     good = {"accel_psd": 1e-3, "angular_accel_psd": 1.0, "gate_probability": 0.9999, "lost_timeout": 0.5,
             "reacquire_timeout": 3.0, "initial_velocity_std": 0.05, "initial_angular_velocity_std": 1.0}

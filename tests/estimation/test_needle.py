@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from estimation.camera import StereoRig
-from estimation.errors import ConfigError, DegenerateGeometry, InvalidInput
+from estimation.errors import DegenerateGeometry, InvalidInput
 from estimation.measurement import mirror_pose
 from estimation.needle import NeedleModel, circumcircle, estimate_pose
 from estimation.reprojection import refine_pose
 from estimation.triangulation import triangulate
 from planner import frames
+from planner.errors import ConfigError
 from tests.estimation.helpers import facing_pose
 
 SIGMA_PX = 0.3

@@ -9,12 +9,13 @@ import pytest
 
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
-from estimation.errors import ConfigError
 from estimation.needle import NeedleModel
+from estimation.prediction import predict_markers
 from estimation.state import MarkerDetection, MarkerId, ViewStatus
 from estimation.synthetic import project_detections
-from estimation.tracking import MarkerTracker, predict_markers
+from estimation.tracking import MarkerTracker
 from planner import frames
+from planner.errors import ConfigError
 from tests.estimation.helpers import facing_pose
 
 

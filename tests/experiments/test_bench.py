@@ -1,4 +1,5 @@
-"""`needle-pickup bench --quick` writes a complete bench.json (schema only: CI asserts no timings)."""
+"""`needle-pickup bench --quick` writes a complete bench.json (schema and machine-independent counts: CI
+asserts no timings); `--only` times a subset with the same counts."""
 
 from __future__ import annotations
 
@@ -7,10 +8,20 @@ from pathlib import Path
 
 import pytest
 
-from experiments.bench import ITEM_NAMES, README_END, README_START, BenchConfig, markdown_table, run, update_readme
+from experiments.bench import (
+    COMPARISON_NAMES,
+    ITEM_NAMES,
+    README_END,
+    README_START,
+    BenchConfig,
+    markdown_table,
+    run,
+    update_readme,
+)
 from experiments.cli import main
 from experiments.config import build, read_yaml
 from planner.errors import ConfigError
+from servo.config import MPCConfig
 
 REPO = Path(__file__).resolve().parents[2]
 # Written out (not taken from experiments.bench), so that dropping an item fails here.
@@ -20,15 +31,27 @@ REQUIRED_ITEMS = {"fk_numpy", "fk_casadi", "fk_pinocchio", "jacobian_numpy", "ja
                   "marker_detection_640x480", "triangulation_3pts", "kf_step", "sim_step", "stereo_render_640x480",
                   "whole_trial"}
 SINGLE_RUN_ITEMS = {"whole_trial"}  # n = 1 by design (one whole trial)
+# Items whose counts do not depend on what ran before them in the process (each builds its own inputs).
+ISOLATED = ("dls_ik", "mpc_step_n10", "control_step", "kf_step")
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """One full `bench --quick` run for the module: its folder and its bench.json."""
+    out = tmp_path_factory.mktemp("bench")
+    assert main(["bench", "--quick", "--out", str(out)]) == 0
+    return out, json.loads((out / "bench.json").read_text())
 
 
 def test_item_list_is_complete() -> None:
     assert set(ITEM_NAMES) == REQUIRED_ITEMS
+    assert len(ITEM_NAMES) == len(REQUIRED_ITEMS)  # each registered once
+    assert set(COMPARISON_NAMES) == {"marker_tracker", "mpc_vs_dls"}
 
 
-def test_quick_bench_schema(tmp_path: Path) -> None:
-    assert main(["bench", "--quick", "--out", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "bench.json").read_text())
+def test_quick_bench_schema(quick: tuple[Path, dict]) -> None:
+    tmp_path, report = quick
+    assert "only" not in report
     items = report["items"]
     assert set(items) == REQUIRED_ITEMS
     for name, item in items.items():
@@ -44,6 +67,13 @@ def test_quick_bench_schema(tmp_path: Path) -> None:
     # solve that OSQP solved, and the task stayed in FOLLOW; the detector finds the 3 markers in every frame;
     # the filter fuses every frame.
     assert items["dls_ik"]["count"]["failures"] == 0
+    assert items["dls_ik"]["count"]["max"] <= 10  # Newton-like steps from within 0.2 rad
+    # Every MPC step of the controller items is an OSQP solve (no DLS fallback), within the iteration cap.
+    for name in ("mpc_step_n10", "mpc_step_n20"):
+        count = items[name]["count"]
+        assert count["name"] == "osqp_iterations", name
+        assert count["failures"] == 0, name
+        assert 1 <= count["median"] <= count["max"] <= MPCConfig().max_iter, name
     control = items["control_step"]
     assert control["count"]["failures"] == 0
     assert control["osqp_status"] == {"solved": control["n"]}
@@ -83,6 +113,36 @@ def test_quick_bench_schema(tmp_path: Path) -> None:
     assert "**8 fps**" in table
     assert "**8 s**" in table
     assert "SMOKE RUN" in table
+
+
+def test_only_times_just_those_items_with_the_same_counts(quick: tuple[Path, dict], tmp_path: Path) -> None:
+    """`--only` (comma- or space-separated) times only the named items, marks bench.json, and cannot
+    update the README; each item's counts equal those of the full run (same inputs, same solver work)."""
+    _, full = quick
+    argv = ["bench", "--quick", "--out", str(tmp_path), "--only", ",".join(ISOLATED[:2]), *ISOLATED[2:]]
+    assert main(argv) == 0
+    report = json.loads((tmp_path / "bench.json").read_text())
+    assert set(report["items"]) == set(ISOLATED)
+    assert report["comparisons"] == {}
+    assert report["only"] == sorted(ISOLATED)
+    for name in ISOLATED:
+        assert report["items"][name]["count"] == full["items"][name]["count"], name
+    readme = tmp_path / "README.md"
+    readme.write_text(f"{README_START}\n{README_END}\n")
+    with pytest.raises(ConfigError) as info:
+        update_readme(readme, report)
+    assert info.value.key_path == "--update-readme"
+
+
+def test_only_an_unknown_name_is_a_config_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = build(BenchConfig, read_yaml(REPO / "configs" / "bench.yaml"))
+    with pytest.raises(ConfigError) as info:
+        run(cfg, tmp_path, quick=True, only=["dls_ik,warp_drive"])
+    assert (info.value.key_path, info.value.value) == ("--only", "warp_drive")
+    assert "mpc_vs_dls" in info.value.allowed
+    assert main(["bench", "--quick", "--out", str(tmp_path), "--only", "warp_drive"]) == 2
+    assert "warp_drive" in capsys.readouterr().err
+    assert not (tmp_path / "bench.json").exists()
 
 
 def test_unknown_target_is_a_config_error(tmp_path: Path) -> None:

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.calibration_experiment import (
-    CalibrationExperimentConfig,
+from experiments.calibration_experiment import CalibrationExperimentConfig
+from experiments.calibration_geometry import (
     backproject_to_plane,
     homography_inliers,
     point_errors,

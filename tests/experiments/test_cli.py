@@ -43,15 +43,17 @@ def test_resume_keeps_finished_trials(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("override", "key_path"),
-    [("trials=0", "trials"), ("trials=2.5", "trials"), ("seed=abc", "seed"),
-     ("control_rate_hz=-1", "control_rate_hz"), ("job=fly", "job")],
+    ("override", "key_path", "value", "allowed"),
+    [("trials=0", "trials", 0, "an integer in [1, 10000]"), ("trials=2.5", "trials", 2.5, "an integer in [1, 10000]"),
+     ("seed=abc", "seed", "abc", "an integer in [0, 2147483647]"),
+     ("control_rate_hz=-1", "control_rate_hz", -1, "a number in [1, 10000]"),
+     ("job=fly", "job", "fly", "one of ['kinematics_dry_run']")],
 )
-def test_bad_values_name_the_key(override: str, key_path: str) -> None:
+def test_bad_values_name_the_key(override: str, key_path: str, value: object, allowed: str) -> None:
     doc = apply_overrides(read_yaml(DEFAULT), [override])
     with pytest.raises(ConfigError) as info:
         build(DryRunConfig, doc)
-    assert info.value.key_path == key_path
+    assert (info.value.key_path, info.value.value, info.value.allowed) == (key_path, value, allowed)
 
 
 def test_unknown_keys_are_refused() -> None:
@@ -60,7 +62,8 @@ def test_unknown_keys_are_refused() -> None:
     assert info.value.key_path == "trails"
     with pytest.raises(ConfigError) as info:
         build(DryRunConfig, {**read_yaml(DEFAULT), "colour": "red"})
-    assert info.value.key_path == "colour"
+    assert (info.value.key_path, info.value.value) == ("colour", "red")
+    assert info.value.allowed.startswith("one of the known keys ['job', 'seed', 'trials', ")
 
 
 def test_cli_reports_config_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

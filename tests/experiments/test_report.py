@@ -19,7 +19,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def synthetic_records(n: int, controller: str, seed: int) -> list[dict[str, Any]]:
-    """Trials with random outcomes and errors, shaped like experiments/trial.py run_trial's records."""
+    """Trials with random outcomes and errors, shaped like the records of experiments.trial (`TrialRecord.to_json`)."""
     rng = np.random.default_rng(seed)
     records = []
     for i in range(n):

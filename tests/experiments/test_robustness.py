@@ -31,6 +31,7 @@ def test_the_shipped_config_is_valid() -> None:
     ({"warp_factor": [1.0]}, "sweeps.warp_factor"),
     ({"latency_s": [0.0, 5.0]}, "sweeps.latency_s[1]"),
     ({"drop_probability": ["a lot"]}, "sweeps.drop_probability[0]"),
+    ({"drop_probability": [0.95]}, "sweeps.drop_probability[0]"),  # beyond the sim's camera.faults range
 ])
 def test_bad_sweeps_name_the_key(sweeps: dict[str, Any], key: str) -> None:
     doc = {"job": "robustness", "sweeps": sweeps}

@@ -50,7 +50,7 @@ def test_limit_violations_count_each_kind_once(psm: PSM) -> None:
 
 def test_tracking_rms_settle_time_and_solve_times(psm: PSM) -> None:
     rec = ServoRecorder.__new__(ServoRecorder)  # no controller: the steps are written by hand
-    rec.steps, rec.brakes, rec.now = [], 0, 0.0
+    rec.steps, rec.brakes = [], 0
     p = psm.fk(psm.q_home)[:3, 3]
     errors = [0.002] * 50 + [0.0003] * 50  # 2 mm while moving, then 0.3 mm (under the 0.5 mm tolerance)
     for k, e in enumerate(errors):
@@ -75,7 +75,7 @@ def test_peak_speed_and_jerk_of_a_cubic(psm: PSM) -> None:
     q = np.tile(psm.q_home, (len(t), 1))
     q[:, 0] += c * t**3
     rec = ServoRecorder.__new__(ServoRecorder)
-    rec.steps, rec.brakes, rec.now = [], 0, 0.0
+    rec.steps, rec.brakes = [], 0
     m = servo_metrics(psm, rec, _stream(q), None, None)
     assert m["peak_joint_jerk_frac"] == pytest.approx(6 * c / psm.max_jerk[0], rel=1e-6)
     assert m["p99_joint_jerk_frac"] == pytest.approx(6 * c / psm.max_jerk[0], rel=1e-6)

@@ -1,4 +1,6 @@
-"""The end-to-end pick-up trial (experiments/trial.py): pure helpers quickly, one whole trial (slow)."""
+"""The end-to-end pick-up trial (experiments/trial/): pure helpers quickly, the whole job through the CLI (slow).
+
+The quick suite's closed-loop trial is tests/experiments/test_main_job.py."""
 
 from __future__ import annotations
 
@@ -140,21 +142,32 @@ def test_ablation_summary_has_one_block_per_controller_on_the_same_trials() -> N
 
 @pytest.mark.slow
 def test_one_trial_end_to_end(tmp_path: Path) -> None:
-    """The whole pipeline on the ideal bench: it must end (any class) within its budget, scored honestly."""
+    """The whole job through the CLI on the ideal bench, at full render quality: the needle is picked up at the
+    desired place and held by friction through the lift, the task verifies it, and the files are written."""
     # 4 touched corners instead of 10 (the registration is exact on the ideal bench either way); the 12
     # stereo views stay: 6 gave a 1.5 mm T_ws_ee error.
     args = ["run", str(TRIAL), "--out", str(tmp_path), "--set", "calibration.touch_points=4"]
     assert main(args) == 0
     rec = json.loads((tmp_path / "trials.jsonl").read_text().splitlines()[0])
     assert rec["error"] is None, rec["error"]
-    assert rec["outcome"] in {"success", "held_elsewhere", "miss", "no_grasp", "fail"}
-    assert rec["sim_time_s"] <= 40.0 + 1e-9
+    assert rec["outcome"] == "success", (rec["outcome"], rec["end_reason"])
+    assert rec["task_completed"], rec["end_reason"]
+    assert rec["final_state"] == "done"
+    # Held by friction: the assistant let go as VERIFY began, both blades touch the wire, and the needle
+    # rose with the 10 mm lift.
+    assert rec["held"]
+    assert rec["hold"]["held"]
+    assert rec["assistant_released_at_s"] is not None
+    assert min(rec["hold"]["contacts_a"], rec["hold"]["contacts_b"]) > 0
+    assert rec["true_needle_rise_ws_mm"][2] == pytest.approx(10.0, abs=1.0)
+    assert rec["tip_error_mm"] < 4.0  # inside the paper's 4 mm miss radius
+    assert rec["sim_time_s"] < 40.0
     assert rec["calibration"]["T_ws_ee_position_error_mm"] < 1.0
     assert rec["calibration"]["T_rc_ws_position_error_mm"] < 1.0
     assert rec["estimation_error_tracking"]["frames_with_pose"] > 0
     assert not math.isnan(rec["estimation_error_tracking"]["position_mm"]["median"])
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["n_trials"] == 1
+    assert (summary["n_trials"], summary["n_success"]) == (1, 1)
     assert summary["controller"] == "mpc"
     assert (tmp_path / "trial_000.png").stat().st_size > 10_000
 

@@ -22,14 +22,14 @@ def configs(psm: PSM) -> np.ndarray:
 
 
 def test_home_check_values(psm: PSM) -> None:
-    """../shared/notes/psm.md: home (0, 0, 0.12, 0, 0, 0) -> tip (0, 0, -0.1135), R = [[0,1,0],[1,0,0],[0,0,-1]]."""
+    """docs/psm.md: home (0, 0, 0.12, 0, 0, 0) -> tip (0, 0, -0.1135), R = [[0,1,0],[1,0,0],[0,0,-1]]."""
     T = psm.fk([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])
     np.testing.assert_allclose(T[:3, 3], [0.0, 0.0, -0.1135], atol=1e-12)
     np.testing.assert_allclose(T[:3, :3], [[0, 1, 0], [1, 0, 0], [0, 0, -1]], atol=1e-12)
 
 
 def test_yaw_and_pitch_directions(psm: PSM) -> None:
-    """+yaw moves the tip toward +x, +pitch toward -y (psm.md)."""
+    """+yaw moves the tip toward +x, +pitch toward -y (docs/psm.md)."""
     home = psm.fk(psm.q_home)[:3, 3]
     q = psm.q_home.copy()
     q[0] = 0.1
@@ -40,7 +40,7 @@ def test_yaw_and_pitch_directions(psm: PSM) -> None:
 
 
 def test_straight_wrist_tip_depth(psm: PSM) -> None:
-    """With a straight wrist the tip is at z = -(q3 - 0.0065) for any insertion (psm.md)."""
+    """With a straight wrist the tip is at z = -(q3 - 0.0065) for any insertion (docs/psm.md)."""
     for q3 in (0.0, 0.05, 0.12, 0.24):
         T = psm.fk([0.0, 0.0, q3, 0.7, 0.0, 0.0])
         np.testing.assert_allclose(T[:3, 3], [0.0, 0.0, -(q3 - 0.0065)], atol=1e-12)

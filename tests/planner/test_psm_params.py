@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -44,26 +45,49 @@ def _broken(doc: dict[str, Any], path: list[Any], value: Any) -> dict[str, Any]:
 
 
 @pytest.mark.parametrize(
-    ("path", "value", "key_path"),
+    ("path", "value", "key_path", "allowed"),
     [
-        (["joints", 2, "lower"], "zero", "joints[2].lower"),
-        (["joints", 4, "upper"], -2.0, "joints[4].upper"),
-        (["joints", 1, "type"], "spherical", "joints[1].type"),
-        (["joints", 0, "max_jerk"], 0.0, "joints[0].max_jerk"),
-        (["joints", 0, "alpha"], float("nan"), "joints[0].alpha"),
-        (["joints", 3, "colour"], "red", "joints[3].colour"),
-        (["joints", 3, "D"], KeyError, "joints[3].D"),
-        (["tool_tip_rotation"], [[1, 0, 0], [0, 1, 0], [0, 0, -1]], "tool_tip_rotation"),
-        (["jaw", "length"], -0.01, "jaw.length"),
-        (["home", 2], 0.5, "home[2]"),
-        (["speed"], 3, "speed"),
+        (["joints", 2, "lower"], "zero", "joints[2].lower", "a finite number"),  # wrong type
+        (["joints", 4, "upper"], -2.0, "joints[4].upper", "a number > lower (-1.396)"),
+        (["joints", 1, "type"], "spherical", "joints[1].type", "one of ['revolute', 'prismatic']"),
+        (["joints", 0, "max_jerk"], 0.0, "joints[0].max_jerk", "a number > 0"),  # out of range
+        (["joints", 0, "alpha"], float("nan"), "joints[0].alpha", "a finite number"),
+        (["joints", 3, "colour"], "red", "joints[3].colour", "one of the known keys ['name', 'type', 'alpha', "
+         "'a', 'D', 'offset', 'lower', 'upper', 'max_velocity', 'max_acceleration', 'max_jerk']"),  # unknown key
+        (["joints", 3, "D"], KeyError, "joints[3].D", "a value (this key is required)"),
+        (["joints"], [], "joints", "a list of at least 1 item"),
+        (["tool_tip_rotation"], [[1, 0, 0], [0, 1, 0], [0, 0, -1]], "tool_tip_rotation",
+         "a proper rotation (R^T R = I, det 1)"),
+        (["tool_tip_rotation", 1], [0, 1], "tool_tip_rotation[1]", "a list of 3 finite numbers"),
+        (["jaw", "length"], -0.01, "jaw.length", "a number > 0"),
+        (["home", 2], 0.5, "home[2]", "a value within insertion's limits [0.0, 0.24]"),
+        (["home", 1], True, "home[1]", "a finite number"),  # a bool is not a number
+        (["speed"], 3, "speed", "one of the known keys ['name', 'joints', 'tool_tip_rotation', 'jaw', 'safety', "
+         "'home']"),  # the file's keys, not the attribute names (R_6_tip, q_home)
+        (["R_6_tip"], [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "R_6_tip", None),  # an attribute name is no file key
     ],
 )
-def test_bad_config_names_the_key(doc: dict[str, Any], path: list[Any], value: Any, key_path: str) -> None:
+def test_bad_config_names_the_key(doc: dict[str, Any], path: list[Any], value: Any, key_path: str,
+                                  allowed: str | None) -> None:
     with pytest.raises(ConfigError) as info:
         params_from_dict(_broken(doc, path, value))
     assert info.value.key_path == key_path
     assert key_path in str(info.value)
+    assert info.value.allowed == allowed if allowed else info.value.allowed.startswith("one of the known keys")
+    if value is not KeyError and value == value:  # the offending value itself (nan != nan)
+        assert info.value.value == value
+
+
+def test_arrays_are_read_only_and_replace_revalidates(doc: dict[str, Any]) -> None:
+    p = load_psm_params()
+    assert not p.R_6_tip.flags.writeable
+    assert not p.q_home.flags.writeable
+    moved = dataclasses.replace(p, joints=(dataclasses.replace(p.joints[0], a=0.001), *p.joints[1:]))
+    assert moved.joints[0].a == 0.001
+    np.testing.assert_array_equal(moved.q_home, p.q_home)
+    with pytest.raises(ConfigError) as info:
+        dataclasses.replace(p.joints[0], max_velocity=-1.0)
+    assert (info.value.key_path, info.value.value) == ("max_velocity", -1.0)
 
 
 def test_missing_file() -> None:

@@ -130,11 +130,12 @@ def test_controller_contract_errors(psm: PSM) -> None:
 
 @pytest.mark.parametrize(
     ("factory", "key"),
-    [(lambda: MPCConfig(horizon=0), "mpc.horizon"), (lambda: DLSConfig(damping=-1.0), "dls.damping"),
-     (lambda: SafetyConfig(velocity_scale=2.0), "safety.velocity_scale"),
+    [(lambda: MPCConfig(horizon=0), "horizon"), (lambda: DLSConfig(damping=-1.0), "damping"),
+     (lambda: SafetyConfig(velocity_scale=2.0), "velocity_scale"),
      (lambda: SafetyConfig(workspace_lower_rc=(0.0, 0.0, 0.0), workspace_upper_rc=(0.0, 0.1, 0.1)),
-      "safety.workspace_upper_rc"),
-     (lambda: ServoConfig(control_rate_hz=float("nan")), "control_rate_hz")],
+      "workspace_upper_rc"),
+     (lambda: ServoConfig(control_rate_hz=float("nan")), "control_rate_hz"),
+     (lambda: ServoConfig(mpc={"horizon": 0}), "mpc.horizon")],  # a key relative to the object built
 )
 def test_bad_config_names_the_key(factory, key: str) -> None:
     with pytest.raises(ConfigError) as info:

@@ -1,4 +1,5 @@
-"""The MPC's QP: a second solver agrees, the unconstrained closed form agrees, KKT holds at a limit."""
+"""The MPC's QP: a second solver agrees, the unconstrained closed form agrees, KKT holds at a limit, and the
+in-place fast path (servo.qp) gives the public osqp API's answer on the MPC's own QPs, on checked versions only."""
 
 from __future__ import annotations
 
@@ -10,10 +11,14 @@ import osqp
 import pytest
 import scipy.sparse as sp
 
+from planner.errors import NeedlePickupError
+from planner.frames import so3_exp, transform
 from planner.kinematics import PSM
 from servo.config import MPCConfig, SafetyConfig, ServoConfig
 from servo.dls import dls_velocity
+from servo.errors import ServoError, UnsupportedSolverVersion
 from servo.mpc import MPCController
+from servo.qp import OSQP_FAST_PATH_VERSIONS, InPlaceQP, osqp_settings
 from servo.types import ServoTarget
 
 TIGHT = MPCConfig(eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=100_000)
@@ -29,7 +34,7 @@ def _solve_osqp(qp, eps: float = 1e-10):
     s.setup(qp.P, qp.g, qp.A, qp.lower, qp.upper, verbose=False, eps_abs=eps, eps_rel=eps, polishing=True,
             max_iter=200_000)
     res = s.solve(raise_error=False)
-    assert res.info.status_val == 1, res.info.status
+    assert res.info.status_val == osqp.SolverStatus.OSQP_SOLVED, res.info.status
     return res
 
 
@@ -176,3 +181,84 @@ def test_qp_stays_feasible_when_braking_cannot_stop_in_time(psm: PSM) -> None:
     # And it is needed: without the relaxation the workspace rows would exclude it (z goes 20 mm up).
     ws_top = cfg.safety.workspace_upper_rc[2] - m.workspace_margin_m - psm.fk(q)[2, 3]
     assert (psm.jacobian(q)[2] @ dq[-1]) > ws_top + 1e-3
+
+
+# ------------------------------------------------------------------ the fast path against the public API
+
+def _random_qps(psm: PSM, mpc: MPCController, n: int, seed: int) -> list[tuple[np.ndarray, ...]]:
+    """(P_nz, g, A_nz, l, u) of `n` random states and targets, from the MPC's own problem builder.
+
+    A random walk, as a warm-started solver sees it but in bigger steps than a control tick: joints
+    within the inner half of their Cartesian range, moving ~0.02 rad (2 mm) a QP at up to ~0.1 rad/s
+    (0.02 m/s); targets up to ~20 mm away, every third with an orientation goal.
+    """
+    rng = np.random.default_rng(seed)
+    lo, hi = psm.cartesian_lower.copy(), psm.upper.copy()
+    lo[psm.insertion_index] = 0.08
+    mid, half = 0.5 * (lo + hi), 0.25 * (hi - lo)
+    scale = np.where(np.arange(psm.n_joints) == psm.insertion_index, 0.1, 1.0)  # [m] vs [rad]
+    q = mid.copy()
+    out = []
+    for k in range(n):
+        q = np.clip(q + rng.normal(0.0, 0.02, psm.n_joints) * scale, mid - half, mid + half)
+        qd = rng.normal(0.0, 0.05, psm.n_joints) * scale
+        T = psm.fk(q)
+        p_goal = T[:3, 3] + rng.normal(0.0, 0.01, 3)
+        if k % 3 == 2:
+            target = ServoTarget.pose(transform(T[:3, :3] @ so3_exp(rng.normal(0.0, 0.2, 3)), p_goal))
+        else:
+            target = ServoTarget.position(p_goal)
+        P_nz, g, A_nz, lower, upper = mpc.problem.evaluate(q, qd, target, mpc._rotation(q, target))
+        out.append((P_nz.copy(), g.copy(), A_nz.copy(), lower.copy(), upper.copy()))
+    return out
+
+
+@pytest.mark.parametrize("horizon", [10, 20])
+def test_fast_path_gives_the_public_api_solution(psm: PSM, horizon: int) -> None:
+    """A warm-started sequence of random QPs, as the controller runs it (set up once, then updated in place;
+    the first solve with the cold-start cap): `InPlaceQP` and ``osqp.OSQP.update()`` / ``solve()`` return
+    the same status, iteration count and solution, to 1e-8."""
+    cfg = MPCConfig(horizon=horizon)
+    mpc = MPCController(psm, ServoConfig(mpc=cfg))
+    prob = mpc.problem
+    settings = osqp_settings(cfg)
+    fast, public = InPlaceQP(settings), osqp.OSQP()
+    statuses, constrained = [], 0
+    for k, (P_nz, g, A_nz, lower, upper) in enumerate(_random_qps(psm, mpc, 12, seed=horizon)):
+        if k == 0:
+            P, A = prob.csc(prob.P_sparsity, P_nz), prob.csc(prob.A_sparsity, A_nz)
+            fast.setup(P, g, A, lower, upper)
+            public.setup(P, g, A, lower, upper, **settings)
+            sol = fast.solve(cfg.cold_start_max_iter)
+            public.update_settings(max_iter=cfg.cold_start_max_iter)
+            res = public.solve(raise_error=False)
+            public.update_settings(max_iter=cfg.max_iter)
+        else:
+            fast.update(P_nz, g, A_nz, lower, upper)
+            public.update(q=g, l=lower, u=upper, Px=P_nz, Ax=A_nz)
+            sol = fast.solve()
+            res = public.solve(raise_error=False)
+        assert sol.status == res.info.status
+        assert sol.solved == (res.info.status_val == osqp.SolverStatus.OSQP_SOLVED)
+        assert sol.iterations == res.info.iter
+        np.testing.assert_allclose(sol.x, res.x, rtol=0.0, atol=1e-8)
+        statuses.append(sol.status)
+        Ax = prob.csc(prob.A_sparsity, A_nz) @ sol.x
+        at_bound = np.isclose(Ax, lower, atol=1e-6) | np.isclose(Ax, upper, atol=1e-6)
+        constrained += int(np.any(at_bound & (lower < upper)))
+    assert statuses.count("solved") >= 10, statuses  # the comparison is of real solutions
+    assert constrained >= 3  # and of QPs with active inequalities, not only the unconstrained optimum
+
+
+def test_an_unchecked_osqp_version_is_refused(psm: PSM, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fast path uses osqp's private `_solver`: another version must fail loudly, naming both versions."""
+    assert osqp.__version__ in OSQP_FAST_PATH_VERSIONS  # the pinned one (pyproject.toml) is checked above
+    monkeypatch.setattr(osqp, "__version__", "1.2.0")
+    with pytest.raises(UnsupportedSolverVersion) as info:
+        MPCController(psm, ServoConfig())
+    err = info.value
+    assert isinstance(err, ServoError)
+    assert isinstance(err, NeedlePickupError)
+    assert (err.package, err.installed, err.supported) == ("osqp", "1.2.0", OSQP_FAST_PATH_VERSIONS)
+    assert "osqp 1.2.0" in str(err)
+    assert "1.1.3" in str(err)

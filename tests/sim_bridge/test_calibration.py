@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_bridge.calibration_scene import BoardKind, CalibrationSession
+from sim_bridge.calibration_scene import BoardKind
 
 SUBPIX = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
 
@@ -22,7 +22,7 @@ def detect(image: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | None:
 @pytest.fixture(scope="module")
 def session(world):
     world.reset()
-    s = CalibrationSession(world)
+    s = world.calibration_session()
     yield s
     s.close()
 
@@ -49,7 +49,7 @@ def test_stereo_board_corners_match_the_true_intrinsics(session, pose_index):
         assert d.max() < 0.5, (side, d.max())
 
 
-def test_extrinsic_board_on_the_ws_floor_is_found_where_it_is(session):
+def test_extrinsic_board_on_the_ws_floor_is_found_where_it_is(session, world):
     frame = session.capture(BoardKind.EXTRINSIC, session.extrinsic_board_on_floor(), apply_faults=False)
     pattern = session.spec(BoardKind.EXTRINSIC).inner_corners
     found = detect(frame.left, pattern)
@@ -59,6 +59,6 @@ def test_extrinsic_board_on_the_ws_floor_is_found_where_it_is(session):
     assert d.mean() < 0.2
     assert d.max() < 0.5
     # The ground truth of the board in /ws is what the extrinsic calibration should recover.
-    T_ws_board = np.linalg.inv(session._w.cfg.workspace.T_world_ws) @ session.T_world_board(BoardKind.EXTRINSIC)
+    T_ws_board = np.linalg.inv(world.cfg.workspace.T_world_ws) @ session.T_world_board(BoardKind.EXTRINSIC)
     assert T_ws_board[2, 3] == pytest.approx(session.spec(BoardKind.EXTRINSIC).thickness, abs=2e-4)
     assert len(session.object_points(BoardKind.EXTRINSIC)) == pattern[0] * pattern[1]

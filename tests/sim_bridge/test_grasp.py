@@ -24,7 +24,7 @@ def test_scripted_grasp_at_a_good_pose_holds_through_the_lift(fresh):
     r = scripted_grasp(fresh, FRACTION, lift=LIFT, hold=HOLD)
     gt = fresh.ground_truth
     assert not gt.assistant_holding()
-    assert fresh.env.sim.data._data.eq_active[fresh.env.weld_id] == 0  # no weld holds the needle
+    assert fresh.env.sim.data._data.eq_active[fresh.env.ids.weld_id] == 0  # no weld holds the needle
     a, b = gt.jaw_needle_contacts()
     assert a > 0
     assert b > 0

@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from planner.errors import ConfigError
 from planner.frames import inverse, transform
 from planner.kinematics import PSM
 from planner.psm_params import JointType, load_psm_params
 from sim_bridge.config import load_sim_config
-from sim_bridge.errors import SimConfigError
 from sim_bridge.psm_mjcf import EEF_BODY, JAW_JOINTS, TIP_SITE, arm_element, standalone_xml
 
 FK_TOL = 1e-6  # [m] and [-] (rotation-matrix entries): the issue's agreement bound
@@ -45,7 +45,7 @@ def test_tip_site_equals_planner_fk_at_random_configurations(standalone):
 
 
 def test_check_values_of_psm_md(standalone):
-    """psm.md: at q = (0, 0, 0.12, 0, 0, 0) the tip is at (0, 0, -0.1135), R = [[0,1,0],[1,0,0],[0,0,-1]]."""
+    """docs/psm.md: at q = (0, 0, 0.12, 0, 0, 0) the tip is at (0, 0, -0.1135), R = [[0,1,0],[1,0,0],[0,0,-1]]."""
     _params, m, d = standalone
     d.qpos[:] = 0.0
     d.qpos[m.jnt_qposadr[m.joint("insertion").id]] = 0.12
@@ -95,7 +95,7 @@ def test_dynamics_config_must_name_the_kinematic_joints():
     cfg = load_sim_config()
     params = load_psm_params(cfg.arm.kinematics)
     bad = dataclasses.replace(cfg.arm, link_names=("a", "b", "c", "d", "e", "f"))
-    with pytest.raises(SimConfigError) as exc:
+    with pytest.raises(ConfigError) as exc:
         arm_element(params, bad)
     assert exc.value.key_path == "arm.links"
 
@@ -111,7 +111,7 @@ def test_tip_in_the_robosuite_env_equals_planner_fk(world):
     try:
         for _ in range(50):
             q = rng.uniform(psm.lower, psm.upper)
-            d.qpos[env.arm_qpos_adr] = q
+            d.qpos[env.ids.arm_qpos_adr] = q
             mujoco.mj_kinematics(m, d)
             T_rc_tip = inverse(world.ground_truth.T_world_rc()) @ world.ground_truth.T_world_tip()
             np.testing.assert_allclose(T_rc_tip, psm.fk(q), atol=FK_TOL)

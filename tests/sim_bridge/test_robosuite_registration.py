@@ -32,6 +32,6 @@ def test_env_step_advances_physics_by_one_control_period(world):
     for _ in range(250):
         env.step(target)
     assert d.time - t0 == np.float64(250 * world.period) or abs(d.time - t0 - 0.5) < 1e-9
-    np.testing.assert_allclose(d.qpos[env.arm_qpos_adr], target[:-1], atol=1e-4)
-    assert abs(d.qpos[env.jaw_qpos_adr].sum() - 0.5) < 2e-3
+    np.testing.assert_allclose(d.qpos[env.ids.arm_qpos_adr], target[:-1], atol=1e-4)
+    assert abs(d.qpos[env.ids.jaw_qpos_adr].sum() - 0.5) < 2e-3
     world.reset()

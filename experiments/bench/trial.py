@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 TRIAL_CONFIG = REPO / "configs" / "default.yaml"
 # --quick: Zhang's minimum of 3 views, no touching, 1 s of sim time (the needle still wanders then).
 QUICK_STEREO_VIEWS = 3

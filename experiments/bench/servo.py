@@ -1,13 +1,13 @@
-"""Bench items of the servo side: the full closed-loop control step, and MPC against DLS on the same states.
+"""Bench items of the servo: controller steps (MPC N=10/20, DLS), the task's whole control step, and MPC
+against DLS on the same states (the ``comparisons.mpc_vs_dls`` block).
 
-Both run the controllers at the trial's 500 Hz (configs/default.yaml servo.control_rate_hz, equal to
-sim_default.yaml physics.control_rate) with their default configs.
+The control step and the comparison run at the trial's 500 Hz (configs/default.yaml servo.control_rate_hz,
+equal to sim_default.yaml physics.control_rate) with the controllers' default configs.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -16,18 +16,58 @@ import numpy as np
 from numpy.typing import NDArray
 
 from estimation.state import NeedleEstimate, TrackerCounters, TrackStatus
-from experiments.bench_item import Item
+from experiments.bench.item import Item, no_call, stats, timed
 from planner.frames import transform
 from planner.kinematics import PSM
 
 CONTROL_RATE_HZ = 500.0  # the trial's servo rate (configs/default.yaml)
 ESTIMATE_RATE_HZ = 25.0  # estimates arrive with the endoscope's frames (the paper's 25 fps)
+GOAL_EVERY_STEPS = 500  # controller items: the target jumps to a new random point this often
+N_GOALS = 64
 # The needle of tests/servo/test_task.py, in /rc (= /ws = /ee here) [m], wandering like the trial's
 # assistant (configs/default.yaml: 5 mm at up to 0.5 Hz); never still, so the task stays in FOLLOW.
 CENTRE_RC = np.array([-0.01, 0.005, -0.14])
 WANDER_M = 0.005
 WANDER_HZ = 0.5
 
+
+def controller_items(psm: PSM, seed: int) -> list[Item]:
+    """Controller steps inside closed-loop runs toward random reachable targets (warm starts as in use).
+
+    Every `GOAL_EVERY_STEPS` steps the target jumps to a new random point, so transients (many active
+    constraints) and steady tracking both appear in the sample. Counts: OSQP iterations; -1 marks a DLS
+    fallback.
+    """
+    from servo import make_controller
+    from servo.config import MPCConfig, ServoConfig
+    from servo.types import ServoTarget
+
+    rng = np.random.default_rng(seed)
+    lo = psm.cartesian_lower.copy()
+    lo[psm.insertion_index] = 0.08
+    goals = [ServoTarget.position(psm.fk(q)[:3, 3])
+             for q in rng.uniform(lo * 0.5, psm.upper * 0.5, (N_GOALS, psm.n_joints))]
+
+    def make(kind: str, horizon: int) -> Item:
+        ctrl = make_controller(kind, ServoConfig(mpc=MPCConfig(horizon=horizon)), psm)  # type: ignore[arg-type]
+        ctrl.reset(psm.q_home)
+        mpc = kind == "mpc"
+        item = Item(f"{kind}_step" + (f"_n{horizon}" if mpc else ""),
+                    f"{kind.upper()} control step incl. safety filter" + (f", N={horizon}" if mpc else ""),
+                    no_call, count_name="osqp_iterations" if mpc else None)
+
+        def call(i: int) -> None:
+            cmd = ctrl.step(goals[(i // GOAL_EVERY_STEPS) % len(goals)])
+            if mpc:
+                item.counts.append(cmd.iterations if cmd.source.value == "mpc" else -1)
+
+        item.call = call
+        return item
+
+    return [make("mpc", 10), make("mpc", 20), make("dls", 10)]
+
+
+# ------------------------------------------------------------------------------ the task's control step
 
 def _wandering_centre(t: float) -> NDArray[np.float64]:
     w = 2.0 * math.pi * WANDER_HZ * t
@@ -64,7 +104,7 @@ def control_step_item(psm: PSM, n_ticks: int) -> Item:
     ctrl = make_controller("mpc", ServoConfig(control_rate_hz=CONTROL_RATE_HZ), psm)
     statuses: Counter[str] = Counter()
     item = Item("control_step", "closed-loop control step excl. images: PickupTask.step in FOLLOW, MPC N=10, "
-                "500 Hz", lambda i: None, unit="ms", count_name="osqp_iterations", warmup_n=0)
+                "500 Hz", no_call, unit="ms", count_name="osqp_iterations", warmup_n=0)
     step = ctrl.step
 
     def recording_step(target: Any) -> Any:
@@ -155,16 +195,14 @@ def controller_comparison(psm: PSM, n_steps: int) -> dict[str, Any]:
             q, qd = path.q(t - dt), path.qd(t - dt)
             ctrl._q, ctrl._qd = q.copy(), qd.copy()  # the shared state (see the docstring)
             goal = ServoTarget.position(targets[k])
-            t0 = time.perf_counter_ns()
-            cmd = ctrl.step(goal)
-            times[k] = (time.perf_counter_ns() - t0) * 1e-6
+            cmd, times[k] = timed(ctrl.step, goal)
             before = float(np.linalg.norm(psm.fk(q)[:3, 3] - targets[k]))
             err[k] = float(np.linalg.norm(psm.fk(cmd.q)[:3, 3] - targets[k]))
             gain[k] = before - err[k]
             iters.append(cmd.iterations if cmd.source.value == "mpc" else -1)
             events.update(str(e) for e in cmd.events)
-        same[kind] = {"step_ms": _stats(times), "tip_error_after_step_mm": _stats(err * 1e3),
-                      "error_closed_per_step_um": _stats(gain * 1e6), "safety_events": dict(events)}
+        same[kind] = {"step_ms": stats(times), "tip_error_after_step_mm": stats(err * 1e3),
+                      "error_closed_per_step_um": stats(gain * 1e6), "safety_events": dict(events)}
         if kind == "mpc":
             it = np.array(iters)
             same[kind]["osqp_iterations"] = {"median": float(np.median(it[it >= 0])) if (it >= 0).any() else None,
@@ -175,18 +213,11 @@ def controller_comparison(psm: PSM, n_steps: int) -> dict[str, Any]:
         events = Counter()
         for k in range(n_steps):
             goal = ServoTarget.position(targets[k])
-            t0 = time.perf_counter_ns()
-            cmd = ctrl.step(goal)
-            times[k] = (time.perf_counter_ns() - t0) * 1e-6
+            cmd, times[k] = timed(ctrl.step, goal)
             err[k] = float(np.linalg.norm(psm.fk(cmd.q)[:3, 3] - targets[k]))
             events.update(str(e) for e in cmd.events)
         settled = err[np.array(ts) >= TRANSIENT_S]
-        loop[kind] = {"step_ms": _stats(times),
-                      "tip_error_mm": _stats(settled * 1e3) if settled.size else None, "safety_events": dict(events)}
+        loop[kind] = {"step_ms": stats(times), "tip_error_mm": stats(settled * 1e3), "safety_events": dict(events)}
     out["same_states"] = same
     out["closed_loop"] = loop
     return out
-
-
-def _stats(x: NDArray[np.float64]) -> dict[str, float]:
-    return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}

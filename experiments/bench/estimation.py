@@ -1,8 +1,11 @@
-"""Bench items of the image side: the whole perception pipeline, marker detection, triangulation, KF step.
+"""Bench items of the estimator: the whole perception pipeline, marker detection, triangulation, KF step.
 
 All run on the synthetic renderer of `estimation.synthetic` (no simulator): a parallel stereo rig with
 f = 800 px at 640x480 (scaled with the width), 5 mm baseline, the needle 125 mm away over a tissue
-background, 25 Hz (the paper's stream).
+background, 25 Hz (the paper's stream). The rendered sequence is shared with `experiments.bench.tracker`.
+(The former ``python -m estimation.benchmark`` is folded in here: its speed run is `perception_items`,
+``needle-pickup bench --only perception_640x480,perception_1280x1024``; its accuracy figures are
+asserted by tests/estimation/test_pipeline.py.)
 """
 
 from __future__ import annotations
@@ -17,14 +20,16 @@ from numpy.typing import NDArray
 from estimation.camera import StereoRig
 from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
-from experiments.bench_item import Item
+from experiments.bench.item import Item, no_call
 from planner import frames
 
 RATE_HZ = 25.0  # the paper's endoscope stream
 MOVING_S = 2.0  # the rendered sequence: the needle moves for 2 s, then rests
 FOCAL_640_PX = 800.0  # [px] at 640x480: a ~44 deg horizontal field of view, like the sim's endoscope
-BASELINE_M = 0.005  # [m] ~5 mm for a 12 mm stereo scope (psm.md)
+BASELINE_M = 0.005  # [m] ~5 mm for a 12 mm stereo scope, as the sim's endoscope (docs/reality-gap.md)
 PIXEL_NOISE_PX = 0.3  # [px] centroid noise of the non-image items: configs/estimation.yaml tracker.pixel_sigma
+# The KF's initial covariance: 1 mm and 0.05 rad standard deviations, about one frame's triangulate-then-fit error.
+KF_INITIAL_COVARIANCE = np.diag([1e-3**2] * 3 + [0.05**2] * 3)
 
 
 def sequence_pose(t: float) -> NDArray[np.float64]:
@@ -98,7 +103,7 @@ def detection_item(seed: int, n_frames: int) -> Item:
     seq = rendered_sequence(640, 480, seed, n_frames)
     detector = MarkerDetector(EstimationConfig.from_yaml().detector)
     item = Item("marker_detection_640x480", "green-marker detection, whole 640x480 image (HSV, components, "
-                "weighted centroids)", lambda i: None, unit="ms", count_name="blobs")
+                "weighted centroids)", no_call, unit="ms", count_name="blobs")
 
     def call(i: int) -> None:
         n = len(detector.detect(seq.frames[i % len(seq.frames)][0]))
@@ -158,10 +163,9 @@ def kf_item(seed: int, n_inputs: int) -> Item:
     seen = np.ones(3, dtype=bool)
     points = [StereoPoints(ul, ur, seen, seen) for ul, ur in uv]
     kf = NeedleKalmanFilter(config.filter)
-    # Initial covariance: 1 mm and 0.05 rad standard deviations, about one frame's triangulate-then-fit error.
-    kf.initialise(0.0, wander_pose(0.0), np.diag([1e-3**2] * 3 + [0.05**2] * 3))
+    kf.initialise(0.0, wander_pose(0.0), KF_INITIAL_COVARIANCE)
     sigma = config.tracker.pixel_sigma
-    item = Item("kf_step", "Kalman filter predict + iterated-EKF update with 6 image points", lambda i: None,
+    item = Item("kf_step", "Kalman filter predict + iterated-EKF update with 6 image points", no_call,
                 count_name="points_fused", warmup_n=0)
     frame = [0]
 
@@ -169,7 +173,7 @@ def kf_item(seed: int, n_inputs: int) -> Item:
         frame[0] += 1
         k = 1 + (frame[0] - 1) % (n - 1)
         if k == 1:  # wrapped around: restart the sequence from the true first pose
-            kf.initialise(0.0, wander_pose(0.0), np.diag([1e-3**2] * 3 + [0.05**2] * 3))
+            kf.initialise(0.0, wander_pose(0.0), KF_INITIAL_COVARIANCE)
         kf.predict(k / RATE_HZ)
         accepted, _, _ = kf.update_pixels(PoseObservations.from_points(rig, model, points[k]), sigma)
         item.counts.append(points[k].n_points if accepted else -1)

@@ -2,9 +2,8 @@
 
 Both use one `SimWorld` built from configs/sim_default.yaml. `sim_step` is timed first, while the world
 has no camera (a camera, once touched, renders at its 25 Hz inside `tick`); `stereo_render_640x480`
-then creates the camera and renders on demand. The world is closed after the render item.
-(This replaces the former standalone tests/sim/bench_sim.py; its FK agreement check is a test:
-tests/sim/test_psm_mjcf.py.)
+then creates the camera and renders on demand. The world is closed once the group is timed (the
+render item's `finish`).
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from experiments.bench_item import Item
+from experiments.bench.item import Item
 
 # The streamed motion of `sim_step`: outer yaw +-0.1 rad at 1 Hz about home, a slow sweep that keeps
 # the arm clear of the needle and the boards (no contacts: free motion, as while following).

@@ -16,14 +16,14 @@ marker views each reports as found; `lost` counts the views it did not report.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from estimation.config import EstimationConfig
-from experiments.bench_estimation import RATE_HZ, RenderedSequence, rendered_sequence
+from experiments.bench.estimation import RATE_HZ, RenderedSequence, rendered_sequence
+from experiments.bench.item import stats, timed
 from planner import frames
 
 # Context around each true marker box for MIL [px]: MIL learns the box's appearance against its
@@ -51,12 +51,15 @@ def _true_boxes(seq: RenderedSequence, k: int) -> list[list[tuple[int, int, int,
 
 
 def _summary(times_ms: list[float], errors_px: list[float], lost: int, views: int) -> dict[str, Any]:
-    e = np.asarray(errors_px)
-    t = np.asarray(times_ms)
-    return {"frame_ms": {"median": float(np.median(t)), "p99": float(np.percentile(t, 99))},
-            "centroid_error_px": ({"median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
-                                   "max": float(e.max())} if e.size else None),
+    return {"frame_ms": stats(times_ms, maximum=False),
+            "centroid_error_px": stats(errors_px, p99=False, p95=True),
             "lost_views": lost, "views": views}
+
+
+def _update_all(trackers: list[tuple[int, int, Any]], images: tuple[NDArray[np.uint8], NDArray[np.uint8]]
+                ) -> list[tuple[Any, ...]]:
+    """One MIL `update` per (camera, marker) tracker: (camera, marker, found, box)."""
+    return [(ci, m, *tr.update(images[ci])) for ci, m, tr in trackers]
 
 
 def tracker_comparison(seed: int, n_frames: int, n_compared: int) -> dict[str, Any]:
@@ -77,9 +80,7 @@ def tracker_comparison(seed: int, n_frames: int, n_compared: int) -> dict[str, A
     errors: list[float] = []
     lost = 0
     for k, (left, right) in enumerate(seq.frames[:n]):
-        t0 = time.perf_counter_ns()
-        est = pipe.process(left, right, k / RATE_HZ)
-        dt_ms = (time.perf_counter_ns() - t0) * 1e-6
+        est, dt_ms = timed(pipe.process, left, right, k / RATE_HZ)
         if k == 0:
             continue
         times.append(dt_ms)
@@ -107,9 +108,8 @@ def tracker_comparison(seed: int, n_frames: int, n_compared: int) -> dict[str, A
     times, errors, lost = [], [], 0
     for k in range(1, n):
         images = seq.frames[k]
-        t0 = time.perf_counter_ns()
-        results = [(ci, m, *tr.update(images[ci])) for ci, m, tr in trackers]
-        times.append((time.perf_counter_ns() - t0) * 1e-6)
+        results, dt_ms = timed(_update_all, trackers, images)
+        times.append(dt_ms)
         truth = _truth(seq, k)
         for ci, m, ok, (x, y, w, h) in results:
             if ok:

@@ -1,0 +1,100 @@
+"""The summary of a run of pick-up trials (``summary.json``), from the records alone.
+
+The `report` command rebuilds it the same way from ``trials.jsonl``, so it takes the records as the JSON
+objects they are on disk (`TrialRecord.to_json`, or the runner's error records).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from experiments.stats import stats
+from experiments.trial.config import TrialConfig
+from sim_bridge.grasp_eval import GraspOutcome
+
+# The per-trial servo metrics (`experiments.servo_metrics`) the summary aggregates over trials.
+SERVO_KEYS = ("tracking_rms_mm", "settle_time_s", "limit_violations", "clamps", "fallbacks",
+              "peak_joint_speed_frac", "peak_joint_jerk_frac", "p99_joint_jerk_frac", "time_to_grasp_s")
+
+
+def servo_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ablation's servo figures over trials: mean and max of each per-trial metric, totals of the
+    counts, and the solve-time percentiles (median of the per-trial medians, max of the p99s) [ms]."""
+    blocks = [r["servo"] for r in records if isinstance(r.get("servo"), dict)]
+    out: dict[str, Any] = {}
+    for key in SERVO_KEYS:
+        v = [b[key] for b in blocks if b.get(key) is not None]
+        if key in ("limit_violations", "clamps", "fallbacks"):
+            out[key] = int(sum(v))
+        else:
+            out[key] = {"mean": float(np.mean(v)) if v else None, "max": float(np.max(v)) if v else None}
+    med = [b["solve_time_ms"]["median"] for b in blocks if b.get("solve_time_ms", {}).get("median") is not None]
+    p99 = [b["solve_time_ms"]["p99"] for b in blocks if b.get("solve_time_ms", {}).get("p99") is not None]
+    out["solve_time_ms"] = {"median": float(np.median(med)) if med else None,
+                            "p99": float(np.max(p99)) if p99 else None}
+    return out
+
+
+def outcome_summary(records: list[dict[str, Any]], controller: str) -> dict[str, Any]:
+    """The issue's summary block for one controller's trials."""
+    n = len(records)
+    counts = {o.value: sum(r["outcome"] == o.value for r in records) for o in GraspOutcome}
+    tips = [r["tip_error_ws_mm"] for r in records if r.get("tip_error_ws_mm") is not None]
+    tip_norm = [r["tip_error_mm"] for r in records if r.get("tip_error_mm") is not None]
+    per_axis = {}
+    for k, name in enumerate("xyz"):
+        v = [abs(e[k]) for e in tips]
+        per_axis[name] = {"mean": float(np.mean(v)) if v else None, "max": float(np.max(v)) if v else None}
+    tt = [r["task_time_s"] for r in records if r.get("task_time_s") is not None]
+    frames = sum(r.get("estimation_error_tracking", {}).get("frames", 0) for r in records)
+    sim_time = sum(r.get("sim_time_s", 0.0) for r in records if r.get("estimation_error_tracking"))
+    return {
+        "n_trials": n,
+        "n_success": counts["success"],
+        "n_miss": counts["miss"],
+        "n_fail": counts["fail"],
+        "n_held_elsewhere": counts["held_elsewhere"],
+        "n_no_grasp": counts["no_grasp"],
+        "n_error": sum(r["outcome"] == "error" for r in records),
+        "n_task_completed": sum(bool(r.get("task_completed")) for r in records),
+        # Held by ground truth, yet the task's own (vision) check did not confirm it: false alarms of VERIFY.
+        "n_held_not_verified": sum(bool(r.get("held")) and not r.get("task_completed") for r in records),
+        "success_rate": counts["success"] / n if n else None,
+        "tip_error_mm": {**stats(tip_norm), "per_axis": per_axis},
+        "task_time_s": {"mean": float(np.mean(tt)) if tt else None, "max": float(np.max(tt)) if tt else None},
+        # Estimates per second of sim time: the camera's rate minus dropped frames (the paper tracked at 8 fps).
+        "tracking_fps": frames / sim_time if sim_time > 0 else None,
+        "wall_time_s": {"mean": float(np.mean([r.get("wall_time_s", 0.0) for r in records])) if n else None},
+        "controller": controller,
+        "servo": servo_summary(records),
+    }
+
+
+def controllers_of(cfg: TrialConfig) -> tuple[str, ...]:
+    """The controllers a run compares: one, or both for the ablation."""
+    return ("mpc", "dls") if cfg.controller == "both" else (cfg.controller,)
+
+
+def shortcuts(cfg: TrialConfig) -> list[str]:
+    """The ground-truth shortcuts `cfg` takes, in words (none on the paper's protocol)."""
+    out = []
+    if cfg.calibration.registration == "ground_truth":
+        out.append("T_rc_ws = TRUE value from the simulator (no touch registration)")
+    return out
+
+
+def summarise(records: list[dict[str, Any]], cfg: TrialConfig) -> dict[str, Any]:
+    """summary.json from the trial records alone (the `report` command rebuilds it the same way)."""
+    records = sorted(records, key=lambda r: (r["trial"], r.get("controller", "")))
+    names = controllers_of(cfg)
+    blocks = {c: outcome_summary([r for r in records if r.get("controller") == c], c) for c in names}
+    cal = next((r["calibration"] for r in records if isinstance(r.get("calibration"), dict)), {})
+    head = blocks[names[0]] if len(names) == 1 else {"n_trials": len(records), "controller": "both"}
+    summary: dict[str, Any] = {**head}
+    if len(names) > 1:
+        summary["controllers"] = blocks
+    summary["calibration"] = {k: v for k, v in cal.items() if isinstance(v, int | float | str)}
+    summary["shortcuts"] = shortcuts(cfg)
+    return summary
