@@ -13,6 +13,7 @@ touch_points: 10                 # the paper's 10 touched corners fit T_rc_ws
 heldout_points: 10               # 10 further touched corners score it (never used by the fit)
 touch_hover_m: 0.001             # rest 1 mm above each corner so the jaws do not press on the board
 touch_settle_s: 0.3              # ~5 time constants of the 20 Hz joint servos
+operator: scripted               # who touches and scans; human: teleoperation with tremor (experiments/operator.py)
 scan:
   patch_m: 0.04                  # a 40 mm square on the floor around the touched patch
   line_spacing_m: 0.01           # 5 lines, one floor square apart: 240 mm of path

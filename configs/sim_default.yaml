@@ -27,6 +27,9 @@ contact:
   # 14 mrad/s of rolling about the wire in the jaws without it. 5 noslip iterations remove it (0.000 mm/s
   # over 1 s) for ~5 % more step time.
   noslip_iterations: 5
+  # Off: only the jaw blades, the needle and the boards collide. On: the PSM's shaft and wrist and the
+  # assistant's grasper collide too, with these same settings (docs/stack.md; configs/sim_bench_hard.yaml).
+  tool_collisions: false
 
 arm:
   kinematics: psm_lnd400006.yaml   # THE kinematic source of truth (planner.psm_params)
@@ -101,6 +104,18 @@ grasper:
   weld_solref: [0.002, 1.0]          # the assistant's hold (a weld: it is not the grasp being scored)
   retract_distance: 0.03             # [m] after release the grasper backs away along its shaft
   retract_duration: 0.5              # [s]
+  # weld: the needle welded to the grasper (MuJoCo's weld, measured ~1 kN/m and 8 mN m/rad at this needle's
+  # mass: docs/reality-gap.md). compliant: held rigidly by a hand on the springs below (the issue-13 bench).
+  hold: weld
+  weld_solimp: [0.9, 0.95, 0.001]    # MuJoCo's default solimp of an equality: today's weld
+  weld_torquescale: 1.0              # [m] MuJoCo's default (rotational stiffness grows with its square)
+  compliance:                        # the hold = compliant hand (docs/reality-gap.md "A compliant assistant")
+    stiffness: 300.0                 # [N/m] hand endpoint stiffness through a 30 cm instrument, fulcrum midway
+    damping: 15.0                    # [N s/m] hand endpoint viscosity
+    mass: 1.0                        # [kg] hand and instrument referred to the jaws
+    rot_stiffness: 1.0               # [N m/rad] a relaxed wrist, through the rigid instrument
+    rot_damping: 0.055               # [N m s/rad] damping ratio 0.5 with rot_inertia
+    rot_inertia: 3.0e-3              # [kg m^2] a 0.1 kg, 30 cm instrument about its end (m L^2 / 3)
 
 workspace:
   T_world_ws:                        # /ws: the corner where the three boards meet
@@ -143,6 +158,14 @@ camera:
 reality_gap:                         # off by default (zero gap): q_true = q_measured
   joint_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # [rad, rad, m, rad, rad, rad]
   insertion_scale: 1.0
+  # The non-rigid parts, all off (docs/reality-gap.md, "Presets"; configs/sim_gap_dvrk.yaml sets them):
+  backlash: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]          # full dead band, motor to link [rad, m]
+  servo_stop_short: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # the servo stops up to this short [rad, m]
+  grip_deflection: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # true-joint deflection at full grip torque [rad, m]
+  shaft_sag_m: 0.0                   # tip sag along gravity at shaft_sag_insertion_m [m]
+  shaft_sag_insertion_m: 0.15        # [m]
+  random_offsets: [0.0, 0.0, 0.0]    # per-episode offsets on joints 1-3, uniform in +- [rad, rad, m]
+  seed: 0                            # the gap's random stream (with the episode seed)
 
 calibration:
   stereo_board:                      # the paper's stereo calibration board: 3 mm squares

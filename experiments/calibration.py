@@ -6,12 +6,15 @@
   joints (`register_points`).
 
 Ground truth only plays the human: it labels the board's origin corner in the image and tells the
-scripted operator where to move the tool.
+operator where to move the tool. The operator (`operator`) is "scripted" (it corrects the TRUE tip onto
+each corner to ~0.01 mm, hovering `touch_hover_m` above it) or "human" (`experiments.operator`: teleoperation
+with tremor, a visual pointing error and a tip pressed on the board; docs/reality-gap.md).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -23,6 +26,7 @@ import sim_bridge  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from estimation.calibration import ChessboardSpec, calibrate_extrinsics, calibrate_stereo, find_corners
 from estimation.camera import StereoRig as EstimatedRig
 from estimation.registration import register_points
+from experiments.operator import HumanOperator, HumanOperatorConfig, OperatorError
 from planner import frames
 from planner.errors import ConfigError, Unreachable
 from planner.frames import inverse, transform
@@ -54,6 +58,9 @@ class CalibrationConfig:
     touch_hover_m: Float = Field(0.001, ge=0.0, le=0.01)
     # Settling time after each move before the tip is read [s]: ~5 servo time constants (20 Hz servos).
     touch_settle_s: Float = Field(0.3, ge=0.0, le=5.0)
+    # Who touches the corners: "scripted" (today's results) or "human" (experiments/operator.py, `human`).
+    operator: Literal["scripted", "human"] = "scripted"
+    human: HumanOperatorConfig = Field(default_factory=HumanOperatorConfig)
 
 
 @dataclass
@@ -183,24 +190,50 @@ def touch_corner(world: SimWorld, psm: PSM, p_ws: Array, settle_s: float) -> tup
     return recorded, true_ws
 
 
+# A corner toucher: board corner on the floor (ws [m]) -> (recorded rc point [m], true jaw end ws [m], the ws
+# point the registration pairs with the recorded one [m]).
+Toucher = Callable[[Array], tuple[Array, Array, Array]]
+
+
+def corner_toucher(world: SimWorld, psm: PSM, operator: str, human: HumanOperatorConfig, hover_m: float,
+                   settle_s: float, seed: int) -> Toucher:
+    """The operator's touch of one corner: the scripted one rests `hover_m` above it (`touch_corner`), the
+    human presses the jaws' end on it (`experiments.operator.HumanOperator.touch`)."""
+    if operator == "human":
+        person = HumanOperator(world, psm, human, seed)
+
+        def by_hand(p_ws: Array) -> tuple[Array, Array, Array]:
+            t = person.touch(p_ws, settle_s)
+            return t.recorded_rc, t.true_ws, t.target_ws
+
+        return by_hand
+    hover = np.array([0.0, 0.0, hover_m])  # rest above the corner: a contact would bend the reading
+
+    def scripted(p_ws: Array) -> tuple[Array, Array, Array]:
+        recorded, true_ws = touch_corner(world, psm, p_ws + hover, settle_s)
+        return recorded, true_ws, p_ws + hover
+
+    return scripted
+
+
 def touch_registration(world: SimWorld, cfg: CalibrationConfig, seed: int) -> tuple[Array, dict[str, Any]]:
     """The paper's T_rc_ws: the operator puts the tool tip on `cfg.touch_points` board corners
     (`touch_corner`); the corners' ws coordinates (from the board) and the recorded rc points are
     registered (Horn/Umeyama). Leaves the world reset."""
     psm = PSM(world.params)
     arm = world.arm
-    hover = np.array([0.0, 0.0, cfg.touch_hover_m])  # rest above the corner: a contact would bend the reading
+    touch = corner_toucher(world, psm, cfg.operator, cfg.human, cfg.touch_hover_m, cfg.touch_settle_s, seed)
     arm.jaw.move_jp(0.0)  # jaws closed (blades together), as one touches with a closed needle driver
     world.camera.set_streaming(False)  # the touch uses no images: rendering them would triple the trial cost
     recorded_rc, used_ws = [], []
     try:
         for p_ws in touch_corners_ws(world, cfg.touch_points, seed):
             try:
-                p_rc, _ = touch_corner(world, psm, p_ws + hover, cfg.touch_settle_s)
-            except Unreachable:
+                p_rc, _, target = touch(p_ws)
+            except (Unreachable, OperatorError):
                 continue
             recorded_rc.append(p_rc)
-            used_ws.append(p_ws + hover)
+            used_ws.append(target)
         arm.move_jp(psm.q_home)
         settle(world, 0.0)
     finally:
@@ -209,5 +242,8 @@ def touch_registration(world: SimWorld, cfg: CalibrationConfig, seed: int) -> tu
         raise ConfigError("calibration.touch_points", len(used_ws), ">= 3 reachable board corners")
     reg = register_points(np.array(used_ws), np.array(recorded_rc))
     world.reset()
-    return reg.T_b_a, {"touch_points_used": len(used_ws), "registration_rms_mm": reg.rms * 1e3,
-                       "registration_max_mm": reg.max * 1e3}
+    out: dict[str, Any] = {"touch_points_used": len(used_ws), "registration_rms_mm": reg.rms * 1e3,
+                           "registration_max_mm": reg.max * 1e3}
+    if cfg.operator != "scripted":  # the scripted operator's report stays as it was
+        out["touch_operator"] = cfg.operator
+    return reg.T_b_a, out

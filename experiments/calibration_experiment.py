@@ -43,15 +43,16 @@ from experiments.calibration import (
     TOUCH_PASSES,
     CalibrationConfig,
     calibrate,
+    corner_toucher,
     reorder_board_corners,
     rotation_angle_deg,
     settle,
-    touch_corner,
     touch_corners_ws,
 )
 from experiments.calibration_geometry import (
     backproject_to_plane,
     err_stats,
+    gap_grid_report,
     homography_inliers,
     point_errors,
     polyline_at,
@@ -60,6 +61,7 @@ from experiments.calibration_geometry import (
 )
 from experiments.config import as_dict
 from experiments.environment import environment
+from experiments.operator import HumanOperator, HumanOperatorConfig, OperatorError
 from experiments.paper import load_paper_reference
 from experiments.report import write_report
 from experiments.results import SUMMARY_FILE, write_config, write_json
@@ -72,6 +74,7 @@ from planner.kinematics import PSM
 from planner.schema import Float, Int, Str, config_dataclass
 from sim_bridge.calibration_scene import IN_VIEW_MARGIN_PX, BoardKind
 from sim_bridge.config import load_sim_config
+from sim_bridge.gap_study import gap_grid, workspace_grid
 from sim_bridge.world import SimWorld
 
 Array = NDArray[np.float64]
@@ -84,6 +87,9 @@ MAX_TOUCH_CORNERS = 25
 CORNER_OUTLIER_PX = 1.0
 # Raise the jaws this far above the floor before moving to the scan's first point [m]: clear of the board.
 SCAN_APPROACH_CLEARANCE_M = 0.005
+# Configurations of the kinematic-gap grid over Table I's patch (`sim_bridge.gap_study`), as the feasibility
+# study of docs/reality-gap.md: 400 give its mean to ~0.05 mm.
+GAP_GRID_POINTS = 400
 
 
 @config_dataclass
@@ -112,6 +118,9 @@ class CalibrationExperimentConfig:
     heldout_points: Int = Field(10, ge=0, le=MAX_TOUCH_CORNERS)
     touch_hover_m: Float = Field(0.001, ge=0.0, le=0.01)
     touch_settle_s: Float = Field(0.3, ge=0.0, le=5.0)
+    # Who touches and scans: "scripted" (corrects on the true tip) or "human" (experiments/operator.py).
+    operator: Literal["scripted", "human"] = "scripted"
+    human: HumanOperatorConfig = Field(default_factory=HumanOperatorConfig)
     scan: ScanConfig = Field(default_factory=ScanConfig)
 
 
@@ -195,17 +204,17 @@ def touch_figures(world: SimWorld, psm: PSM, cfg: CalibrationExperimentConfig) -
         raise ConfigError("heldout_points", cfg.heldout_points,
                           f"<= {MAX_TOUCH_CORNERS - cfg.touch_points} (touched corners <= {MAX_TOUCH_CORNERS})")
     corners = touch_corners_ws(world, MAX_TOUCH_CORNERS, cfg.seed)  # a seeded order of the 25 candidates
-    hover = np.array([0.0, 0.0, cfg.touch_hover_m])
+    touch = corner_toucher(world, psm, cfg.operator, cfg.human, cfg.touch_hover_m, cfg.touch_settle_s, cfg.seed)
     used_ws, rec_rc, true_ws, skipped = [], [], [], []
     for p in corners:
         if len(used_ws) == n:
             break
         try:
-            r, t = touch_corner(world, psm, p + hover, cfg.touch_settle_s)
-        except PlannerError as exc:
+            r, t, target = touch(p)
+        except (PlannerError, OperatorError) as exc:
             skipped.append({"corner_ws_mm": (p * 1e3).tolist(), "error": f"{type(exc).__name__}: {exc}"})
             continue
-        used_ws.append(p + hover)
+        used_ws.append(target)
         rec_rc.append(r)
         true_ws.append(t)
     k = cfg.touch_points
@@ -221,7 +230,7 @@ def touch_figures(world: SimWorld, psm: PSM, cfg: CalibrationExperimentConfig) -
     patch = (T_rc_ws[:3, :3] @ P_ws.T).T + T_rc_ws[:3, 3] - ((T_true[:3, :3] @ P_ws.T).T + T_true[:3, 3])
     return T_rc_ws, {
         "fit": err_stats(e_fit), "heldout": err_stats(e_held), "n_fit": k, "n_heldout": len(e_held),
-        "skipped_unreachable": skipped,
+        "skipped_unreachable": skipped, "operator": cfg.operator,
         "operator_placement_error_mm": err_stats(np.linalg.norm(P_true - P_ws, axis=1)),
         "vs_true_T_rc_ws_over_patch_mm": err_stats(np.linalg.norm(patch, axis=1)),
         "T_rc_ws_rotation_error_deg": rotation_angle_deg(T_rc_ws[:3, :3].T @ T_true[:3, :3]),
@@ -241,6 +250,15 @@ def plane_scan(world: SimWorld, psm: PSM, T_rc_ws: Array, cfg: CalibrationExperi
     centre = np.round(T_ws_needle[:2, 3] / sq) * sq  # the grid corner under the needle (the touched patch)
     path = raster_ws(centre, sc.patch_m, sc.line_spacing_m)
     T_rc_ws_true = gt.T_rc_ws()  # the operator's eye: where the true floor is
+    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    n_ticks = math.ceil(length / sc.speed_m_s / dt)
+    if cfg.operator == "human":  # pressed on the floor (z_ws = 0), sliding along the path: no correction
+        points = np.array([polyline_at(path, (k + 1) * dt * sc.speed_m_s) for k in range(n_ticks)])
+        person = HumanOperator(world, psm, cfg.human, cfg.seed + 1)  # + 1: not the touches' tremor again
+        recorded, true_z = person.sweep(points, cfg.touch_settle_s)
+        arm.move_jp(psm.q_home)
+        settle(world, 0.0)
+        return _scan_figures(recorded, true_z, T_rc_ws, sc, 0.0, length, dt)
 
     def aim_rc(xy: Array, height: float) -> Array:
         return (T_rc_ws_true @ np.array([xy[0], xy[1], height, 1.0]))[:3]
@@ -259,8 +277,6 @@ def plane_scan(world: SimWorld, psm: PSM, T_rc_ws: Array, cfg: CalibrationExperi
         arm.move_jp(analytic_ik(psm, transform(R_tip, hinge(a) + correction), q_ref=q))
         settle(world, cfg.touch_settle_s)
         correction += a - (gt.T_rc_tip() @ jaw_end)[:3]
-    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
-    n_ticks = math.ceil(length / sc.speed_m_s / dt)
     gain = 2.0 * math.pi * sc.operator_bandwidth_hz * dt  # integral gain per tick for that bandwidth
     recorded, true_z = np.empty((n_ticks, 3)), np.empty(n_ticks)
     q = arm.measured_js().position
@@ -275,6 +291,14 @@ def plane_scan(world: SimWorld, psm: PSM, T_rc_ws: Array, cfg: CalibrationExperi
         true_z[k] = (inverse(T_rc_ws_true) @ tip_true)[2]
     arm.move_jp(psm.q_home)
     settle(world, 0.0)
+    return _scan_figures(recorded, true_z, T_rc_ws, sc, sc.hover_m, length, dt)
+
+
+def _scan_figures(recorded: Array, true_z: Array, T_rc_ws: Array, sc: ScanConfig, plane_z: float, length: float,
+                  dt: float) -> dict[str, Any]:
+    """D_mean of eq. (6) on `sc.points` of the recorded rc points (one per tick), mapped by `T_rc_ws`; the
+    jaws' end was meant to be at z_ws = `plane_z` [m] (the hover height, or 0 pressed on the floor)."""
+    n_ticks = len(recorded)
     pts_rc = subsample(recorded, sc.points)
     T = inverse(T_rc_ws)
     pts_ws = (T[:3, :3] @ pts_rc.T).T + T[:3, 3]
@@ -284,11 +308,11 @@ def plane_scan(world: SimWorld, psm: PSM, T_rc_ws: Array, cfg: CalibrationExperi
         "d_mean_mm": scan.d_mean * 1e3, "d_rms_mm": scan.d_rms * 1e3, "d_max_mm": scan.d_max * 1e3,
         "m": len(pts_ws), "samples_recorded": n_ticks, "path_length_mm": length * 1e3,
         "scan_time_s": n_ticks * dt,
-        # The scanned points against the KNOWN floor plane (z_ws = hover): registration + kinematics together.
-        "known_plane_mean_mm": float(np.mean(np.abs(pts_ws[:, 2] - sc.hover_m)) * 1e3),
+        # The scanned points against the KNOWN floor plane (z_ws = plane_z): registration + kinematics together.
+        "known_plane_mean_mm": float(np.mean(np.abs(pts_ws[:, 2] - plane_z)) * 1e3),
         "fitted_plane_tilt_deg": math.degrees(math.acos(min(1.0, abs(float(scan.plane.normal[2]))))),
-        # How well the scripted operator kept the TRUE jaw end at hover height (not seen by the pipeline).
-        "operator_true_height_error_mm": float(np.mean(np.abs(tz - sc.hover_m)) * 1e3),
+        # How well the operator kept the TRUE jaw end at that height (not seen by the pipeline).
+        "operator_true_height_error_mm": float(np.mean(np.abs(tz - plane_z)) * 1e3),
     }
 
 
@@ -317,6 +341,10 @@ def run(cfg: CalibrationExperimentConfig, out: Path, options: RunOptions) -> dic
         world.calibration_session()  # park the needle and grasper out of the tool's way until the next reset
         T_rc_ws, touch = touch_figures(world, psm, cfg)
         scan = plane_scan(world, psm, T_rc_ws, cfg)
+    # The gap itself, per preset: raw, after the best rigid fit, and after the touch registration above.
+    gap = gap_grid_report(gap_grid(world.cfg, psm, workspace_grid(GAP_GRID_POINTS, cfg.seed), cfg.seed,
+                                   episode_seed=cfg.seed))
+    gap["after_touch_registration"] = {"heldout": touch["heldout"], "fit": touch["fit"]}
     e_ws_ee = ws_ee[cfg.ws_ee_method]
     other = "triangulate" if cfg.ws_ee_method == "backproject" else "backproject"
     summary: dict[str, Any] = {
@@ -331,6 +359,9 @@ def run(cfg: CalibrationExperimentConfig, out: Path, options: RunOptions) -> dic
                              "fit_max": touch["fit"]["max"], "n_fit": touch["n_fit"], "n_heldout": touch["n_heldout"],
                              # The estimate against the TRUE T_rc_ws over the patch: it absorbs the gap.
                              "vs_true_mean": touch["vs_true_T_rc_ws_over_patch_mm"]["mean"]},
+        # docs/reality-gap.md "Presets": nominal FK vs the true tip over a grid, raw and after the best rigid
+        # fit; the touch registration's residual on its held-out and fitting corners.
+        "kinematic_gap_mm": gap,
         "plane_scan_mean_mm": {"ours": scan["d_mean_mm"], "paper": paper["plane_scan_d_mean"], "m": scan["m"],
                                "max": scan["d_max_mm"], "known_plane_mean": scan["known_plane_mean_mm"]},
         "details": {
@@ -342,7 +373,9 @@ def run(cfg: CalibrationExperimentConfig, out: Path, options: RunOptions) -> dic
             "T_ws_ee_all_corners_triangulate_mm": ws_ee["all_corners_triangulate_mm"],
             "touch": touch,
             "plane_scan": scan,
-            "plane_scan_note": "floor only (the paper scans three planes); operator corrects on the true tip",
+            "plane_scan_note": "floor only (the paper scans three planes); " + (
+                "operator corrects on the true tip" if cfg.operator == "scripted"
+                else "human operator: the tip pressed on the floor, tremor, no correction"),
         },
         "wall_time_s": time.perf_counter() - wall0,
         "config": as_dict(cfg),

@@ -12,12 +12,30 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from estimation.registration import register_points
 from planner.errors import ConfigError
 from planner.frames import inverse
+from sim_bridge.gap_study import GapGrid
 
 Array = NDArray[np.float64]
 
 
+def _spread_mm(errors_m: Array) -> dict[str, float]:
+    v = np.asarray(errors_m, dtype=float) * 1e3
+    return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def gap_grid_report(grid: GapGrid) -> dict[str, dict[str, dict[str, float]]]:
+    """The kinematic gap over a workspace grid [mm]: the TRUE tip against nominal FK of the command (the
+    tracking error Hwang et al. 2020 measured) and of the measured joints (what a touch registration
+    records), raw and after the best rigid fit of the true tips onto them (docs/reality-gap.md, "Presets")."""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for name, tips in (("fk_of_command", grid.tip_command), ("fk_of_measured", grid.tip_measured)):
+        fit = register_points(tips, grid.tip_true)
+        out[name] = {"raw": _spread_mm(np.linalg.norm(grid.tip_true - tips, axis=1)),
+                     "after_best_rigid_fit": _spread_mm(fit.residuals)}
+    out["measured_vs_command"] = {"raw": _spread_mm(np.linalg.norm(grid.tip_measured - grid.tip_command, axis=1))}
+    return out
 
 
 

@@ -81,7 +81,9 @@ def run_repetition(world: SimWorld, psm: PSM, planner: TrajectoryPlanner, cfg: P
                    row: int, variant: str, p_ideal: Array, table: Table1) -> dict[str, Any]:
     """One path home -> pre-grasp -> grasp from a reset world; the JSON record."""
     wall0 = time.perf_counter()
-    world.reset()
+    # The episode seed draws the reality gap's random parts per repetition (docs/reality-gap.md, "Presets"),
+    # as a pick-up trial's; nothing else here is random (no camera).
+    world.reset(episode_seed=cfg.seed * 100_003 + index)
     if cfg.needle == "parked":
         world.calibration_session()  # parks the needle and grasper until the next reset
     gt, arm = world.ground_truth, world.arm
@@ -134,6 +136,7 @@ def run_repetition(world: SimWorld, psm: PSM, planner: TrajectoryPlanner, cfg: P
         "jaw_needle_contacts_after_settle": list(gt.jaw_needle_contacts()),
         "path_duration_s": traj.duration,
         "segment_durations_s": traj.segment_durations.tolist(),
+        "gap": arm.gap_state().to_json(),  # the reality gap's parts at the grasp sample (sim_bridge.gap_model)
         "error": None,
         "wall_time_s": time.perf_counter() - wall0,
     })

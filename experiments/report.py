@@ -7,9 +7,10 @@ is missing is written "n/a" (never guessed), and "—" marks a quantity the pape
 
 Three layouts:
 
-- a pick-up run (``config["job"] == "pickup_trial"``): ours vs the paper, the paper's Fig. 6a per-axis
-  tool-tip error boxplot, outcome classes beside the paper's, task time, estimation error at plan, one
-  row per trial, the failures with their error text, the environment and the resolved config;
+- a pick-up run (``config["job"] == "pickup_trial"``): ours vs the paper (success and suture-ready side by
+  side, docs/scoring.md), the suture-ready checks that failed, the paper's Fig. 6a per-axis tool-tip error
+  boxplot, outcome classes beside the paper's, task time, estimation error at plan, one row per trial, the
+  failures with their error text, the environment and the resolved config;
 - an ablation (``summary["controllers"] = {name: pick-up summary + "servo" block}``): the same, one column
   and one plot group per controller, plus a side-by-side table and a plot of every numeric servo metric;
 - anything else: the summary's numbers, the environment and the config.
@@ -23,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from experiments.report_format import (
+    COMPARED,
     NA,
-    OUTCOMES,
     cell,
     flatten_numbers,
     fmt_count,
@@ -116,7 +117,11 @@ def _pickup_sections(run_dir: Path, blocks: dict[str, dict[str, Any]], groups: d
     lines += ["", "Outcome classes (sim_bridge.grasp_eval, the paper's §IV): success = held at the desired place "
               "through a 10 mm lift after the assistant lets go; miss = not held, the jaws ended within 4 mm of "
               "the needle's wire; fail = not held, more than 20 mm away. The paper has only these three; our "
-              "extra classes (held elsewhere, no grasp at 4-20 mm) are counted separately.", ""]
+              "extra classes (held elsewhere, no grasp at 4-20 mm, error = the loop raised) are counted "
+              "separately. Suture-ready is stricter than success and the paper has no such number "
+              "(docs/scoring.md): held through the lift at the PLANNED arc fraction, the jaws square to the "
+              "needle plane, the tip on the planned side, the task's vision check passed, no exception.", ""]
+    lines += _suture_section(blocks)
 
     lines += ["## Plots", ""]
     figs = [(FIG_TIP_AXES, "Tool-tip error per axis at the grasp (the paper's Fig. 6a)", plot_tip_axes(groups)),
@@ -134,11 +139,11 @@ def _paper_rows(paper: dict[str, Any]) -> list[tuple[str, str, Callable[[dict[st
     ag = lookup(paper, "approach_grasp") or {}
     n_paper = ag.get("trials")
     rows: list[tuple[str, str, Callable[[dict[str, Any]], str], str]] = []
-    for cls, key, paper_key in OUTCOMES:
+    for cls, key, paper_key in COMPARED:
         paper_cell = fmt_count(ag.get(paper_key), n_paper) if paper_key is not None else NO_PAPER
-        rows.append((f"{cls.replace('_', ' ')} / trials", paper_cell,
+        rows.append((f"{_LABELS.get(cls, cls.replace('_', ' '))} / trials", paper_cell,
                      lambda b, key=key: fmt_count(b.get(key), b.get("n_trials")),
-                     "paper: §IV-B, 40 trials" if paper_key is not None else "ours only"))
+                     "paper: §IV-B, 40 trials" if paper_key is not None else _NOTES.get(cls, "ours only")))
     rows.append(("task completed / trials", NO_PAPER, lambda b: fmt_count(b.get("n_task_completed"), b.get("n_trials")),
                  "ours: the task's own check (the needle seen to follow the 10 mm lift) passed and the arm got home"))
     rows.append(("held but not verified / trials", NO_PAPER,
@@ -146,6 +151,9 @@ def _paper_rows(paper: dict[str, Any]) -> list[tuple[str, str, Callable[[dict[st
                  "ours: held by ground truth, yet the vision check did not confirm it (a false alarm of VERIFY)"))
     rows.append(("success rate, 95 % interval", NO_PAPER, lambda b: fmt_wilson(b.get("n_success"), b.get("n_trials")),
                  "ours: Wilson score interval of the success count"))
+    rows.append(("suture-ready rate, 95 % interval", NO_PAPER,
+                 lambda b: fmt_wilson(b.get("n_suture_ready"), b.get("n_trials")),
+                 "ours: Wilson score interval of the suture-ready count"))
     rows.append(("mean tool-tip error [mm]", fmt_num(lookup(paper, "table1", "mean_error_mm")),
                  lambda b: fmt_num(lookup(b, "tip_error_mm", "mean")),
                  "paper: Table I, the path-planning error (reached vs ideal tip, 15 runs, /rc), not a grasp "
@@ -165,10 +173,35 @@ def _paper_rows(paper: dict[str, Any]) -> list[tuple[str, str, Callable[[dict[st
                  "paper: end of following to grasp (mean); ours: end of the last FOLLOW to the verified grasp, "
                  "sim time, trials that verified a grasp"))
     rows.append(("tracking rate [fps]", fmt_num(paper.get("tracking_fps")), lambda b: fmt_num(b.get("tracking_fps")),
-                 "paper: STRUCK tracker on the 25 fps endoscope stream; ours: the run's `tracking_fps`"))
+                 "paper: STRUCK tracker on the 25 fps endoscope stream; ours: `tracking_fps`, frames with a "
+                 "MEASURED pose (a measurement accepted that frame) per second of sim time"))
+    rows.append(("coasted / lost frames [fps]", NO_PAPER,
+                 lambda b: f"{fmt_num(b.get('coasted_fps'))} / {fmt_num(b.get('lost_fps'))}",
+                 "ours: frames the filter only predicted / frames with no track, per second of sim time"))
     rows.append(("wall time per trial, mean [s]", NO_PAPER, lambda b: fmt_num(lookup(b, "wall_time_s", "mean")),
                  "ours: one worker's wall time for one trial (rendering, estimation, control, physics)"))
     return rows + _calibration_rows(paper)
+
+
+# Row labels and notes of the classes without a paper number (`COMPARED`).
+_LABELS = {"suture_ready": "suture-ready"}
+_NOTES = {"suture_ready": "ours: every check of docs/scoring.md#suture-ready held; stricter than success",
+          "error": "ours: the loop raised; never scored as success or miss"}
+
+
+def _suture_section(blocks: dict[str, dict[str, Any]]) -> list[str]:
+    """How many trials failed each suture-ready check, per controller (a trial may fail several)."""
+    names = list(blocks)
+    failed = {n: blocks[n].get("suture_ready_failed") for n in names}
+    checks = list(next((f for f in failed.values() if isinstance(f, Mapping)), {}) or {})
+    if not checks:
+        return []
+    lines = ["### Suture-ready checks: trials that failed each", "",
+             "| check | " + " | ".join(f"ours ({n})" for n in names) + " |", "|---|" + "---|" * len(names)]
+    for c in checks:
+        lines.append(f"| {cell(c)} | " + " | ".join(
+            fmt_count(lookup(failed[n], c), blocks[n].get("n_trials")) for n in names) + " |")
+    return [*lines, ""]
 
 
 def _calibration_rows(paper: dict[str, Any]) -> list[tuple[str, str, Callable[[dict[str, Any]], str], str]]:
@@ -247,25 +280,32 @@ def _ordered_keys(metric_dicts: Iterable[dict[str, float]]) -> list[str]:
 def _trials_section(records: list[dict[str, Any]], with_controller: bool) -> list[str]:
     ctl_head, ctl_sep = ("controller | ", "---|") if with_controller else ("", "")
     lines = ["## Trials", "",
-             f"| trial | {ctl_head}outcome | task time [s] | tip error [mm] | est. error at plan [mm / deg] | "
-             "end reason |", f"|---|{ctl_sep}---|---|---|---|---|"]
+             f"| trial | {ctl_head}outcome | suture-ready | jaws off perpendicular [deg] | task time [s] "
+             "| tip error [mm] | est. error at plan [mm / deg] | end reason |",
+             f"|---|{ctl_sep}---|---|---|---|---|---|---|"]
     ordered = sorted(records, key=lambda r: (str(r.get("controller", "")), int_sort_key(r.get("trial"))))
     for r in ordered:
         ctl = f"{cell(r.get('controller', NA))} | " if with_controller else ""
         est = r.get("estimation_error_at_plan") or {}
         lines.append(f"| {fmt_num(r.get('trial'))} | {ctl}{cell(r.get('outcome', NA))} "
+                     f"| {_yes_no(r.get('suture_ready'))} "
+                     f"| {fmt_num(lookup(r, 'suture_ready_measures', 'jaw_off_perpendicular_deg'))} "
                      f"| {fmt_num(r.get('task_time_s'))} "
                      f"| {fmt_num(r.get('tip_error_mm'))} | {fmt_num(est.get('position_error_mm'))} / "
                      f"{fmt_num(est.get('rotation_error_deg'))} | {cell(r.get('end_reason', NA))} |")
     lines.append("")
-    bad = [r for r in ordered if r.get("outcome") != "success" or r.get("error")]
+    # Not a success, raised, or (where the record has the score) not suture-ready.
+    bad = [r for r in ordered if r.get("outcome") != "success" or r.get("error") or r.get("suture_ready") is False]
     lines += ["## Failures", ""]
     if not bad:
         return [*lines, "Every trial succeeded." if ordered else "No trial records.", ""]
     for r in bad:
         ctl = f" ({r.get('controller')})" if with_controller else ""
+        checks = r.get("suture_ready_checks")
+        failed = [k for k, v in checks.items() if not v] if isinstance(checks, Mapping) else []
+        not_ready = f"; not suture-ready: {', '.join(failed)}" if failed else ""
         lines.append(f"- trial {fmt_num(r.get('trial'))}{ctl}: {cell(r.get('outcome', NA))}, "
-                     f"{cell(r.get('end_reason', NA))}")
+                     f"{cell(r.get('end_reason', NA))}{cell(not_ready)}")
         err = r.get("error")
         if err:
             text = str(err)
@@ -276,6 +316,10 @@ def _trials_section(records: list[dict[str, Any]], with_controller: bool) -> lis
                       *[f"  {s}" for s in text.replace("```", "'''").splitlines()], "  ```", "", "  </details>", ""]
     lines.append("")
     return lines
+
+
+def _yes_no(v: Any) -> str:
+    return NA if not isinstance(v, bool) else ("yes" if v else "no")
 
 
 # ------------------------------------------------------------------------------------------ environment

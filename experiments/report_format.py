@@ -14,7 +14,12 @@ NA = "n/a"  # a value our inputs do not hold
 # Outcome classes of sim_bridge.grasp_eval.GraspOutcome, with the paper's counts' keys where it has one.
 OUTCOMES = (("success", "n_success", "success"), ("miss", "n_miss", "miss_below_4mm"),
             ("fail", "n_fail", "fail_above_20mm"), ("held_elsewhere", "n_held_elsewhere", None),
-            ("no_grasp", "n_no_grasp", None))
+            ("no_grasp", "n_no_grasp", None), ("error", "n_error", None))
+# The stricter score (docs/scoring.md#suture-ready): not a class of its own (a suture-ready trial is also
+# a success); the paper has no such number.
+SUTURE_READY = ("suture_ready", "n_suture_ready", None)
+# What the report's table and outcome plot compare with the paper: success and suture-ready side by side.
+COMPARED = (OUTCOMES[0], SUTURE_READY, *OUTCOMES[1:])
 
 # z of the two-sided 95 % normal quantile, for the Wilson interval of the success rate.
 Z95 = 1.959963984540054

@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure  # no pyplot: the Agg canvas, no global backend state
 from matplotlib.patches import Patch
 
-from experiments.report_format import OUTCOMES, fmt_num, is_number, is_vec3, lookup
+from experiments.report_format import COMPARED, fmt_num, is_number, is_vec3, lookup
 
 
 def _legend(ax: Any) -> None:
@@ -55,20 +55,21 @@ def plot_outcomes(blocks: dict[str, dict[str, Any]], paper: dict[str, Any]) -> F
     ax = fig.add_subplot()
     ag = lookup(paper, "approach_grasp") or {}
     series: list[tuple[str, list[float | None], float | None]] = [
-        ("paper", [ag.get(pk) if pk is not None else None for _c, _k, pk in OUTCOMES], ag.get("trials"))]
-    series += [(f"ours ({n})", [b.get(k) for _c, k, _pk in OUTCOMES], b.get("n_trials")) for n, b in blocks.items()]
+        ("paper", [ag.get(pk) if pk is not None else None for _c, _k, pk in COMPARED], ag.get("trials"))]
+    series += [(f"ours ({n})", [b.get(k) for _c, k, _pk in COMPARED], b.get("n_trials")) for n, b in blocks.items()]
     width = 0.8 / len(series)
     handles: list[Patch] = []
     for s, (label, counts, n) in enumerate(series):
-        x = np.arange(len(OUTCOMES)) + (s - (len(series) - 1) / 2) * width
+        x = np.arange(len(COMPARED)) + (s - (len(series) - 1) / 2) * width
         colour = "0.6" if s == 0 else f"C{s - 1}"
         handles.append(Patch(color=colour, label=f"{label}, n = {fmt_num(n)}"))
         for k, c in enumerate(counts):
             if is_number(c) and is_number(n) and n > 0:
                 ax.bar(x[k], 100.0 * c / n, width * 0.9, color=colour)
                 ax.annotate(f"{c:g}/{n:g}", (x[k], 100.0 * c / n), ha="center", va="bottom", fontsize=7)
-    ax.set_xticks(range(len(OUTCOMES)), [c.replace("_", " ") for c, _k, _pk in OUTCOMES])
-    ax.set(ylabel="trials [%]", title="Outcome classes (labels: count / trials); the paper has only 3 classes")
+    ax.set_xticks(range(len(COMPARED)), [c.replace("_", " ") for c, _k, _pk in COMPARED])
+    ax.set(ylabel="trials [%]", title="Outcome classes and suture-ready (labels: count / trials); "
+                                      "the paper has only 3 classes")
     ax.legend(handles=handles, fontsize=8)
     return fig
 

@@ -81,3 +81,32 @@ class RCMLimitError(Unreachable):
 
 class TrajectoryError(PlannerError):
     """The trajectory generator could not produce a trajectory (Ruckig returned an error)."""
+
+
+class PathOutsideLimits(TrajectoryError):
+    """A planned path would break a command rule (planner.command_rules) at one of its samples.
+
+    It is refused before it starts, never clipped in flight (docs/psm.md, "Command rules").
+
+    Attributes:
+        path: which path, e.g. ``pregrasp``.
+        rule: the rule broken, e.g. ``rcm_cone`` (`planner.command_rules.RULES`).
+        quantity: the joint or quantity, e.g. ``insertion`` or ``tool tip z in /rc [m]``.
+        value: its value at the sample; lower, upper: the allowed range; limit: the bound it crossed.
+        t: the sample's time from the path's start [s]; duration: the path's [s].
+    """
+
+    def __init__(self, path: str, rule: str, quantity: str, value: float, lower: float, upper: float,
+                 limit: float, t: float, duration: float) -> None:
+        self.path = path
+        self.rule = rule
+        self.quantity = quantity
+        self.value = value
+        self.lower = lower
+        self.upper = upper
+        self.limit = limit
+        self.t = t
+        self.duration = duration
+        super().__init__(
+            f"{path} path refused before it starts: rule {rule!r} broken at t = {t:.4f} s of {duration:.4f} s: "
+            f"{quantity} = {value:.6g}, beyond its limit {limit:.6g} (allowed [{lower:.6g}, {upper:.6g}])")

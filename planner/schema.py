@@ -53,7 +53,7 @@ class Unit:
 # use the key (`validate` reads by alias only), code may use either (constructor, ``dataclasses.replace``).
 CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True, validate_by_name=True,
                     validate_by_alias=True)
-MAX_BASE_DEPTH = 4  # a chain of at most this many `base:` files
+MAX_BASE_DEPTH = 8  # a chain of at most this many `base:` files (the bench presets chain 5; a loop stops here)
 
 
 def config_dataclass(cls: type[T]) -> type[T]:

@@ -5,11 +5,17 @@ offline (docs/stack.md), so a path through waypoints is a chain of state-to-stat
 rest-to-rest by default, which is also the paper's three-step path (home, pre-grasp, grasp, home).
 
 The limits are the dVRK's ``move_jp`` velocity and acceleration limits from the PSM config, with the
-jerk limit chosen there (max_acceleration / 0.1 s; the dVRK publishes none).
+jerk limit chosen there (max_acceleration / 0.1 s; the dVRK publishes none). The position range is the
+joint range with the insertion >= the RCM rule (45 mm, `PSM.cartesian_lower`).
+
+`plan_move` and `check_path` are the task's planned motion (servo/task.py): a segment, time-scaled to a
+minimum duration if asked, then every sample it will stream checked against the command rules
+(`planner.command_rules`) before it starts; a path that would leave them is refused (`PathOutsideLimits`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -18,7 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from planner.checks import as_vector
-from planner.errors import InvalidInput, JointLimitError, TrajectoryError
+from planner.command_rules import CommandRules
+from planner.errors import InvalidInput, JointLimitError, PathOutsideLimits, TrajectoryError
 from planner.kinematics import PSM
 
 JAW_NAME = "jaw"
@@ -47,10 +54,13 @@ class MotionLimits:
 
     @classmethod
     def for_psm(cls, psm: PSM, include_jaw: bool = True) -> MotionLimits:
-        """The PSM's 6 joints, and the jaw as a 7th DoF when `include_jaw` (the dVRK moves both)."""
+        """The PSM's 6 joints, and the jaw as a 7th DoF when `include_jaw` (the dVRK moves both).
+
+        The insertion's lower bound is the RCM rule (`PSM.cartesian_lower`, 45 mm), not the joint's 0."""
         jaw = psm.params.jaw
         extra = [(JAW_NAME, jaw.lower, jaw.upper, jaw.max_velocity, jaw.max_acceleration, jaw.max_jerk)]
-        rows = [(j.name, j.lower, j.upper, j.max_velocity, j.max_acceleration, j.max_jerk) for j in psm.params.joints]
+        rows = [(j.name, lo, j.upper, j.max_velocity, j.max_acceleration, j.max_jerk)
+                for j, lo in zip(psm.params.joints, psm.cartesian_lower.tolist(), strict=True)]
         rows += extra if include_jaw else []
         cols = list(zip(*rows, strict=True))
         return cls(tuple(cols[0]), *(_frozen(c) for c in cols[1:]))
@@ -102,6 +112,24 @@ class JointTrajectory:
         q, qd, qdd = self._segments[k].at_time(local)
         return JointState(np.array(q), np.array(qd), np.array(qdd))
 
+    def extremum_times(self) -> NDArray[np.float64]:
+        """The times [s] of every DoF's position minimum and maximum in every segment (Ruckig's extrema)."""
+        t = [t0 + ext_t for t0, seg in zip(self.segment_start_times.tolist(), self._segments, strict=True)
+             for e in seg.position_extrema for ext_t in (e.t_min, e.t_max)]
+        return np.clip(np.array(t), 0.0, self.duration)
+
+    def sample_at(self, times: ArrayLike) -> TrajectorySamples:
+        """The states at the given times [s] (each in [0, duration])."""
+        t = np.asarray(times, dtype=np.float64).reshape(-1)
+        if not (np.isfinite(t).all() and (t >= -1e-12).all() and (t <= self.duration + 1e-12).all()):
+            raise InvalidInput(f"sample times must be within the trajectory's time range [0, {self.duration:.6g}]")
+        out = np.empty((3, t.size, self.limits.n_dof))
+        seg = np.clip(np.searchsorted(self.segment_start_times, t, side="right") - 1, 0, self.n_segments - 1)
+        for i, (ti, k) in enumerate(zip(t.tolist(), seg.tolist(), strict=True)):
+            local = min(max(ti - self.segment_start_times[k], 0.0), self.segment_durations[k])
+            out[0, i], out[1, i], out[2, i] = self._segments[k].at_time(local)
+        return TrajectorySamples(t=t, q=out[0], qd=out[1], qdd=out[2])
+
     def sample(self, rate_hz: float) -> TrajectorySamples:
         """Samples every ``1 / rate_hz`` s from 0, plus the exact end state as the last sample."""
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
@@ -113,12 +141,7 @@ class JointTrajectory:
             t = np.append(t, self.duration)
         else:
             t[-1] = self.duration
-        out = np.empty((3, t.size, self.limits.n_dof))
-        seg = np.clip(np.searchsorted(self.segment_start_times, t, side="right") - 1, 0, self.n_segments - 1)
-        for i, (ti, k) in enumerate(zip(t.tolist(), seg.tolist(), strict=True)):
-            local = min(max(ti - self.segment_start_times[k], 0.0), self.segment_durations[k])
-            out[0, i], out[1, i], out[2, i] = self._segments[k].at_time(local)
-        return TrajectorySamples(t=t, q=out[0], qd=out[1], qdd=out[2])
+        return self.sample_at(t)
 
 
 class TrajectoryPlanner:
@@ -154,12 +177,14 @@ class TrajectoryPlanner:
                 )
 
     def segment(
-        self, start: JointState, target: ArrayLike, target_velocity: ArrayLike | None = None
+        self, start: JointState, target: ArrayLike, target_velocity: ArrayLike | None = None,
+        check_extrema: bool = True,
     ) -> Trajectory:
         """One time-optimal jerk-limited segment from `start` to `target` (at rest unless told otherwise).
 
         Raises `JointLimitError` if the segment would pass outside a position limit (possible only when
-        it starts or ends moving), `InvalidInput` for malformed or out-of-limit states.
+        it starts or ends moving; not checked with ``check_extrema=False``, for callers that check the
+        whole path with `check_path`), `InvalidInput` for malformed or out-of-limit states.
         """
         n = self.limits.n_dof
         v1_in = self._zero if target_velocity is None else target_velocity
@@ -195,6 +220,8 @@ class TrajectoryPlanner:
             raise TrajectoryError(f"Ruckig rejected the segment: {exc}") from exc
         if result not in (Result.Working, Result.Finished):
             raise TrajectoryError(f"Ruckig returned {result.name} for the segment")
+        if not check_extrema:
+            return traj
         for i, (ext, lo, hi) in enumerate(zip(traj.position_extrema, self._lower_list, self._upper_list,
                                               strict=True)):
             if ext.min < lo or ext.max > hi:
@@ -214,3 +241,61 @@ class TrajectoryPlanner:
         rest = self._zero
         segments = [self.segment(JointState(W[k], rest, rest), W[k + 1]) for k in range(W.shape[0] - 1)]
         return JointTrajectory(segments, self.limits)
+
+
+def plan_move(planner: TrajectoryPlanner, start: JointState, goal: ArrayLike,
+              min_duration_s: float = 0.0) -> JointTrajectory:
+    """One segment from `start` to `goal` (at rest), its extrema not checked (`check_path` does that).
+
+    If the time-optimal segment is shorter than `min_duration_s` and starts at rest, it is the same path
+    time-scaled to that duration (the limits v, a, j scaled by s, s^2, s^3, s = duration / min_duration_s).
+    """
+    seg = planner.segment(start, goal, check_extrema=False)
+    limits = planner.limits
+    if seg.duration < min_duration_s and bool(np.all(np.abs(start.qd) < 1e-9)):  # from rest: exact scaling
+        k = seg.duration / min_duration_s
+        limits = dataclasses.replace(limits, max_velocity=limits.max_velocity * k,
+                                     max_acceleration=limits.max_acceleration * k**2,
+                                     max_jerk=limits.max_jerk * k**3)
+        seg = TrajectoryPlanner(limits).segment(start, goal, check_extrema=False)
+    return JointTrajectory([seg], limits)
+
+
+def check_path(traj: JointTrajectory, rules: CommandRules, rate_hz: float, path: str = "planned") -> TrajectorySamples:
+    """Check every sample `traj` will stream before it starts; return those samples.
+
+    The samples are every ``1 / rate_hz`` s from 0 and the end (what a control loop at `rate_hz` plays),
+    and each DoF's position extrema (Ruckig's: a limit crossed between two samples is found too). Raises
+    `PathOutsideLimits` at the earliest sample that breaks a rule, naming the rule, the joint or quantity,
+    the value, the limit and the sample time.
+    """
+    s = traj.sample(rate_hz)
+    ext = traj.sample_at(traj.extremum_times())
+    t = np.concatenate((s.t, ext.t))
+    order = np.argsort(t, kind="stable")
+    hit = rules.first_violation_batch(np.concatenate((s.q, ext.q))[order], np.concatenate((s.qd, ext.qd))[order],
+                                      np.concatenate((s.qdd, ext.qdd))[order])
+    if hit is not None:
+        i, v = hit
+        raise PathOutsideLimits(path, v.rule, v.quantity, v.value, v.lower, v.upper, v.limit,
+                                float(t[order[i]]), traj.duration)
+    return s
+
+
+class CheckedPaths:
+    """Planned motion that keeps the command rules: `plan_move`, then `check_path` at `rate_hz` (the task's)."""
+
+    def __init__(self, planner: TrajectoryPlanner, rules: CommandRules, rate_hz: float) -> None:
+        if rules.limits.names != planner.limits.names:
+            raise InvalidInput(f"rules for {rules.limits.names}, planner for {planner.limits.names}")
+        self.planner = planner
+        self.rules = rules
+        self.rate_hz = rate_hz
+
+    def plan(self, start: JointState, goal: ArrayLike, path: str, min_duration_s: float = 0.0) -> JointTrajectory:
+        """A path from `start` to `goal` at rest, at least `min_duration_s` long, every sample checked.
+
+        Raises `PathOutsideLimits` if a sample breaks a rule (and what `TrajectoryPlanner.segment` raises)."""
+        traj = plan_move(self.planner, start, goal, min_duration_s)
+        check_path(traj, self.rules, self.rate_hz, path)
+        return traj

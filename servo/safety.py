@@ -8,6 +8,9 @@ Guarantees, for every command, given that the previous setpoint was safe (which 
   - no NaN: a non-finite proposal is replaced by braking.
 The acceleration limit is kept too, except when it conflicts with one of the above; each such override,
 and every clamp or scaling, is reported as an event so that it is never silent.
+
+The position rules and the state check are the command rules every path shares (`planner.command_rules`,
+docs/psm.md), here with the servo's velocity limit (velocity_scale x the dVRK's).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from planner.command_rules import JOINT_RULES, CommandLimits, CommandRules
+from planner.command_rules import shaft_cos as _shaft_cos
 from planner.kinematics import PSM
 from servo.config import SafetyConfig
 from servo.errors import StateOutsideLimits
@@ -50,21 +55,16 @@ class SafetyFilter:
         self.ws_upper = np.array(safety.workspace_upper_rc)
         self._pin = psm.pinocchio
         self._names = psm.joint_names
+        self.rules = CommandRules(psm, CommandLimits.for_psm(
+            psm, velocity_scale=safety.velocity_scale, cone_half_angle_rad=safety.cone_half_angle_rad,
+            workspace_lower_rc=safety.workspace_lower_rc, workspace_upper_rc=safety.workspace_upper_rc))
 
     # ------------------------------------------------------------------------------------- geometry
 
-    @staticmethod
-    def shaft_cos(q: NDArray[np.float64]) -> float:
-        """Cosine of the angle between the shaft and the port axis (-z of /rc).
-
-        For the PSM's yaw/pitch structure the shaft direction is (sin q1 cos q2, -sin q2, -cos q1 cos q2)
-        (tests check it against the FK's frame-3 z axis), so the cosine is cos q1 cos q2.
-        """
-        return math.cos(q[0]) * math.cos(q[1])
+    shaft_cos = staticmethod(_shaft_cos)  # cos of the shaft's angle from the port axis (planner.command_rules)
 
     def tip_rc(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
-        pin.framesForwardKinematics(self._pin.model, self._pin.data, q)
-        return self._pin.data.oMf[self._pin.tip_frame_id].translation
+        return self.rules.tip_rc(q)
 
     def tip_pose_rotation(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         pin.framesForwardKinematics(self._pin.model, self._pin.data, q)
@@ -72,15 +72,10 @@ class SafetyFilter:
 
     def violation(self, q: NDArray[np.float64]) -> str | None:
         """The first rule that joint vector `q` breaks ('joint:<name>', 'rcm_cone', 'workspace'), or None."""
-        outside = (q < self.lower) | (q > self.upper) | np.isnan(q)  # one vector test (hot path)
-        if outside.any():
-            return f"joint:{self._names[int(np.argmax(outside))]}"
-        if self.shaft_cos(q) < self.cos_cone:
-            return "rcm_cone"
-        p = self.tip_rc(q)
-        if ((p < self.ws_lower) | (p > self.ws_upper)).any():
-            return "workspace"
-        return None
+        v = self.rules.position_violation(q)  # one vector test when inside (hot path)
+        if v is None:
+            return None
+        return f"joint:{v.quantity}" if v.rule in JOINT_RULES else v.rule
 
     def check_state(self, q: NDArray[np.float64], qd: NDArray[np.float64]) -> None:
         """Raise `StateOutsideLimits` unless (q, qd) is a state the filter can keep safe."""

@@ -7,6 +7,11 @@ HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE
 - PLAN: the grasp planner picks q_pregrasp and q_grasp; `Unreachable` returns to FOLLOW (the assistant
   must move the needle) and is logged with its reason.
 - PREGRASP, GRASP, RETURN: Ruckig trajectories (from `planner`), streamed one sample per tick.
+- Every Ruckig path is checked before it starts, at the control rate and Ruckig's extrema, against the
+  command rules (docs/psm.md; the cone and box of `SafetyConfig`, the dVRK's move_jp limits), and refused,
+  never clipped, with `PathOutsideLimits` (rule, quantity, value, limit, sample time). PLAN checks the
+  pre-grasp, grasp and close paths: a refusal returns to FOLLOW as `Unreachable` does, reason logged. A
+  later refusal (lift, return, a re-planned approach path) is FAILED with the reason; the arm stays at rest.
 - CLOSE: the jaw closes to `jaw_closed_rad` and settles.
 - VERIFY: the tip lifts `lift_m` along ws z in at least `lift_min_duration_s` and holds `lift_hold_s`; the
   grasp is verified by vision when the needle rose with the tool (within `verify_tolerance_m`), measured
@@ -21,27 +26,32 @@ streams `TaskOutput.q` with ``servo_jp`` and `TaskOutput.jaw` with ``jaw/servo_j
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
-from enum import StrEnum
-from typing import Protocol, TypeVar
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import Field
 
 from estimation.state import NeedleEstimate, TrackStatus
 from planner.checks import as_transform, as_vector
-from planner.errors import ConfigError, PlannerError, Unreachable
+from planner.command_rules import CommandLimits, CommandRules
+from planner.errors import ConfigError, PathOutsideLimits, PlannerError, Unreachable
 from planner.frames import transform
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
-from planner.schema import Float, config_dataclass
-from planner.trajectory import JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
+from planner.trajectory import CheckedPaths, JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
 from servo.controller import Controller
 from servo.errors import TaskInvariantError
-from servo.pbvs import FOLLOW_OFFSET_WS, pbvs_error
+from servo.pbvs import pbvs_error
+from servo.task_types import (
+    TERMINAL,
+    GraspPlanLike,
+    GraspPlannerLike,
+    TaskConfig,
+    TaskOutput,
+    TaskState,
+    Transition,
+)
 from servo.types import ServoTarget
 
 _T = TypeVar("_T")
@@ -52,78 +62,6 @@ def _require(value: _T | None, what: str) -> _T:
     if value is None:
         raise TaskInvariantError(f"internal: the task expected {what} here")
     return value
-
-
-class TaskState(StrEnum):
-    HOME = "home"
-    FOLLOW = "follow"
-    PLAN = "plan"
-    PREGRASP = "pregrasp"
-    GRASP = "grasp"
-    CLOSE = "close"
-    VERIFY = "verify"
-    RETURN = "return"
-    DONE = "done"
-    FAILED = "failed"
-
-
-TERMINAL = (TaskState.DONE, TaskState.FAILED)
-
-
-@config_dataclass
-class TaskConfig:
-    follow_offset_ws: tuple[Float, Float, Float] = FOLLOW_OFFSET_WS  # [m] the paper's 2.5 cm along ws z
-    follow_point_needle: tuple[Float, Float, Float] = (0.0, 0.0, 0.0)  # [m] point followed, in the needle frame
-    still_hold_s: Float = Field(0.5, ge=0.0, le=60.0)  # still flag must hold
-    # An estimate older than this is stale: 3 frames at the paper's 25 Hz stream.
-    max_estimate_age_s: Float = Field(0.12, ge=0.0, le=10.0)
-    jaw_open_rad: Float = Field(1.047, ge=-0.698, le=1.396)  # 60 deg
-    jaw_closed_rad: Float = Field(-0.349, ge=-0.698, le=1.396)  # dVRK grips at -20 deg
-    jaw_settle_s: Float = Field(0.3, ge=0.0, le=10.0)
-    lift_m: Float = Field(0.010, ge=0.0, le=0.05)  # the paper's 10 mm check lift
-    lift_hold_s: Float = Field(1.0, ge=0.0, le=60.0)
-    # The lift takes at least this long [s] (10 mm at <= ~7 mm/s mean): with a marker under the jaws the
-    # tracker follows two markers, and the dVRK-limited lift (~0.3 s, ~40 mm/s peak, ~1.6 mm per 25 Hz
-    # frame) outran its association in the reality-gap runs (the estimate coasted, then was lost).
-    lift_min_duration_s: Float = Field(1.5, ge=0.0, le=60.0)
-    # The needle must rise with the tool within this [m]: half the 10 mm lift, the midpoint between a held
-    # needle (rises 10 mm: off by 0) and a dropped or left one (rises <= 0: off by >= 10 mm). 3 mm (3x the
-    # still estimate's depth noise) failed held grasps in the reality-gap runs: the pose fit changes when the
-    # jaws and the lift change which parts of the markers are seen (estimates off by 3-8 mm before vs after).
-    verify_tolerance_m: Float = Field(0.005, ge=1e-4, le=0.05)
-    replan_wait_s: Float = Field(0.5, ge=0.0, le=60.0)  # after an unreachable plan
-    follow_timeout_s: Float = Field(120.0, ge=0.1, le=3600.0)
-    motion_timeout_s: Float = Field(20.0, ge=0.1, le=3600.0)  # each trajectory state
-
-
-class GraspPlanLike(Protocol):
-    q: NDArray[np.float64]  # joint vector at the grasp [rad, m]
-    q_pregrasp: NDArray[np.float64]  # joint vector at the pre-grasp
-
-
-class GraspPlannerLike(Protocol):
-    def plan(self, T_rc_needle: NDArray[np.float64], q_current: NDArray[np.float64]) -> GraspPlanLike:
-        """A grasp for the needle at ``T_rc_needle``; raises `planner.errors.Unreachable` if none."""
-        ...
-
-
-@dataclass(frozen=True)
-class Transition:
-    t: float
-    source: TaskState
-    target: TaskState
-    reason: str
-
-
-@dataclass(frozen=True)
-class TaskOutput:
-    """What to stream this tick: joint setpoint `q` (6,) [rad, m] and jaw angle [rad]."""
-
-    t: float
-    state: TaskState
-    q: NDArray[np.float64]
-    jaw: float
-    mode: str  # 'servo' (controller), 'trajectory' (Ruckig), 'hold' (braking/holding), 'idle'
 
 
 class PickupTask:
@@ -154,6 +92,10 @@ class PickupTask:
             self.marker_points_needle = m
         self.dt = controller.dt
         self.trajectories = TrajectoryPlanner(MotionLimits.for_psm(psm))
+        sc = controller.config.safety  # the servo's cone and box; the dVRK's move_jp limits (Ruckig's)
+        self.paths = CheckedPaths(self.trajectories, CommandRules(psm, CommandLimits.for_psm(
+            psm, include_jaw=True, cone_half_angle_rad=sc.cone_half_angle_rad,
+            workspace_lower_rc=sc.workspace_lower_rc, workspace_upper_rc=sc.workspace_upper_rc)), 1.0 / self.dt)
         self.transitions: list[Transition] = []
         self.state = TaskState.HOME
         self._t_state = 0.0
@@ -168,6 +110,10 @@ class PickupTask:
         self._lift_before: NeedleEstimate | None = None
         self.verify_measure = ""  # how the last VERIFY measured the rise ('markers TAIL, TIP' or 'centre')
         self._t_plan = math.inf
+        # The grasp plan is ready this long after PLAN starts [s] (compute on the sim clock, set by the
+        # trial's episode: experiments/trial/compute.py); the arm holds meanwhile. 0: ready at once.
+        self.planning_latency_s = 0.0
+        self._planning: tuple[float, GraspPlanLike | PlannerError] | None = None  # (started at, result)
         self._before_source = ""
         self._last_measured: NeedleEstimate | None = None  # newest valid estimate with status TRACKING
         self._q_lift: NDArray[np.float64] | None = None
@@ -179,22 +125,25 @@ class PickupTask:
         self.state = target
         self._t_state = t
 
-    def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float,
-                          min_duration_s: float = 0.0) -> None:
-        """A Ruckig segment from the current setpoint to `q_goal`; if the time-optimal one is shorter than
-        `min_duration_s`, the same path time-scaled to that duration (limits v, a, j scaled by s, s^2, s^3)."""
-        start = JointState(np.append(self._q, self._jaw), np.append(self._qd, 0.0), np.zeros(7))
-        goal = np.append(q_goal, jaw_goal)
-        seg = self.trajectories.segment(start, goal)
-        limits = self.trajectories.limits
-        if seg.duration < min_duration_s and bool(np.all(np.abs(start.qd) < 1e-9)):  # from rest: exact scaling
-            k = seg.duration / min_duration_s
-            limits = dataclasses.replace(limits, max_velocity=limits.max_velocity * k,
-                                         max_acceleration=limits.max_acceleration * k**2,
-                                         max_jerk=limits.max_jerk * k**3)
-            seg = TrajectoryPlanner(limits).segment(start, goal)
-        self._traj = JointTrajectory([seg], limits)
+    def _setpoint7(self) -> JointState:
+        return JointState(np.append(self._q, self._jaw), np.append(self._qd, 0.0), np.zeros(7))
+
+    def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float, what: str,
+                          min_duration_s: float = 0.0) -> bool:
+        """Start a checked path from the current setpoint; False (and FAILED, with the reason) if refused."""
+        try:
+            self._traj = self.paths.plan(self._setpoint7(), np.append(q_goal, jaw_goal), what, min_duration_s)
+        except PathOutsideLimits as exc:
+            self._go(t, TaskState.FAILED, str(exc))
+            return False
         self._traj_t0 = t
+        return True
+
+    def _check_approach(self, plan: GraspPlanLike) -> None:
+        """The grasp and close paths, from rest at the pre-grasp: checked at PLAN, before the arm moves."""
+        rest, q = np.zeros(7), np.append(plan.q, self.cfg.jaw_open_rad)
+        self.paths.plan(JointState(np.append(plan.q_pregrasp, self.cfg.jaw_open_rad), rest, rest), q, "grasp")
+        self.paths.plan(JointState(q, rest, rest), np.append(plan.q, self.cfg.jaw_closed_rad), "close")
 
     def _elapsed_beyond(self, t: float, extra_s: float) -> bool:
         return t - self._traj_t0 >= _require(self._traj, "a trajectory").duration + extra_s
@@ -278,16 +227,23 @@ class PickupTask:
             mode = "hold"
             self._hold()
             if not valid:
+                self._planning = None
                 self._go(t, TaskState.FOLLOW, "estimate lost or stale while planning")
-            else:
+            elif (result := self._plan_result(t, _require(estimate, "an estimate"))) is not None:
                 try:
-                    self._plan = self.grasp_planner.plan(self._T_rc_needle(_require(estimate, "an estimate")), self._q)
-                    self._start_trajectory(t, np.asarray(self._plan.q_pregrasp), self.cfg.jaw_open_rad)
+                    if isinstance(result, PlannerError):
+                        raise result
+                    self._plan = result
+                    traj = self.paths.plan(self._setpoint7(), np.append(result.q_pregrasp, self.cfg.jaw_open_rad),
+                                           "pregrasp")
+                    self._check_approach(result)
+                    self._traj, self._traj_t0 = traj, t
                     self._go(t, TaskState.PREGRASP, "grasp planned")
-                except Unreachable as exc:
+                except (Unreachable, PathOutsideLimits) as exc:
                     self._replan_after = t + self.cfg.replan_wait_s
                     self._still_since = None
-                    self._go(t, TaskState.FOLLOW, f"unreachable: {exc}")
+                    kind = "path refused" if isinstance(exc, PathOutsideLimits) else "unreachable"
+                    self._go(t, TaskState.FOLLOW, f"{kind}: {exc}")
                 except PlannerError as exc:
                     self._go(t, TaskState.FAILED, f"planning error: {exc}")
         elif s in (TaskState.PREGRASP, TaskState.GRASP, TaskState.RETURN):
@@ -295,11 +251,11 @@ class PickupTask:
             if self._play(t):
                 if s is TaskState.PREGRASP:
                     plan = _require(self._plan, "a grasp plan")
-                    self._start_trajectory(t, np.asarray(plan.q), self.cfg.jaw_open_rad)
-                    self._go(t, TaskState.GRASP, "at pre-grasp")
+                    if self._start_trajectory(t, np.asarray(plan.q), self.cfg.jaw_open_rad, "grasp"):
+                        self._go(t, TaskState.GRASP, "at pre-grasp")
                 elif s is TaskState.GRASP:
-                    self._start_trajectory(t, self._q, self.cfg.jaw_closed_rad)
-                    self._go(t, TaskState.CLOSE, "at grasp pose")
+                    if self._start_trajectory(t, self._q, self.cfg.jaw_closed_rad, "close"):
+                        self._go(t, TaskState.CLOSE, "at grasp pose")
                 else:
                     self._go(t, TaskState.DONE, "home with a verified grasp")
         elif s is TaskState.CLOSE:
@@ -324,6 +280,21 @@ class PickupTask:
             mode = "idle"
         return TaskOutput(t=t, state=self.state, q=self._q.copy(), jaw=self._jaw, mode=mode)
 
+    def _plan_result(self, t: float, est: NeedleEstimate) -> GraspPlanLike | PlannerError | None:
+        """The planner runs on the first PLAN tick's estimate; its plan (or error) is returned once
+        `planning_latency_s` has passed, None before (plan not ready yet: the arm holds)."""
+        if self._planning is None:
+            try:
+                answer: GraspPlanLike | PlannerError = self.grasp_planner.plan(self._T_rc_needle(est), self._q)
+            except PlannerError as exc:
+                answer = exc
+            self._planning = (t, answer)
+        t0, answer = self._planning
+        if t - t0 < self.planning_latency_s - 1e-9:  # 1e-9 s: tick times are k x period in floating point
+            return None
+        self._planning = None
+        return answer
+
     def _begin_lift(self, t: float, est: NeedleEstimate | None) -> None:
         if est is None:
             self._go(t, TaskState.FAILED, "no measured estimate to verify the grasp against")
@@ -336,8 +307,8 @@ class PickupTask:
         except Unreachable as exc:
             self._go(t, TaskState.FAILED, f"lift unreachable: {exc}")
             return
-        self._start_trajectory(t, self._q_lift, self.cfg.jaw_closed_rad, self.cfg.lift_min_duration_s)
-        self._go(t, TaskState.VERIFY, "jaw closed; lifting")
+        if self._start_trajectory(t, self._q_lift, self.cfg.jaw_closed_rad, "lift", self.cfg.lift_min_duration_s):
+            self._go(t, TaskState.VERIFY, "jaw closed; lifting")
 
     def _rise_ws(self, before: NeedleEstimate, after: NeedleEstimate) -> NDArray[np.float64]:
         """The needle's displacement in ws [m] between two estimates: the mean over the markers seen in both
@@ -368,6 +339,7 @@ class PickupTask:
             self._go(t, TaskState.FAILED, f"needle did not follow the lift: off by {miss * 1e3:.1f} mm "
                                           f"(on the {self.verify_measure})")
             return
-        self._start_trajectory(t, self.psm.q_home, self.cfg.jaw_closed_rad)
+        if not self._start_trajectory(t, self.psm.q_home, self.cfg.jaw_closed_rad, "return"):
+            return
         self._go(t, TaskState.RETURN, f"grasp verified (needle followed the lift to {miss * 1e3:.1f} mm, "
                                       f"on the {self.verify_measure})")

@@ -14,78 +14,27 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
-from pydantic import AfterValidator, BeforeValidator, Field, PlainValidator, TypeAdapter, model_validator
+from pydantic import BeforeValidator, Field, PlainValidator, TypeAdapter, model_validator
 
 from planner.errors import ConfigError
-from planner.frames import frame_from_z_x, look_at, transform
 from planner.schema import Bool, Float, Int, Str, config_dataclass, read_yaml_with_base, validate
-
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-DEFAULT_SIM_CONFIG = CONFIG_DIR / "sim_default.yaml"
-ARM_JOINT_COUNT = 6  # outer yaw, outer pitch, insertion, tool roll, wrist pitch, wrist yaw (docs/psm.md)
-
-Array = NDArray[np.float64]
-
-NonNegative = Annotated[Float, Field(ge=0.0)]
-Positive = Annotated[Float, Field(gt=0.0)]
-Fraction = Annotated[Float, Field(ge=0.0, le=1.0)]
-Vec3 = tuple[Float, Float, Float]
-Rgba = tuple[Fraction, Fraction, Fraction, Fraction]
-
-
-def _nonzero(v: tuple[float, float, float]) -> tuple[float, float, float]:
-    if math.hypot(*v) < 1e-9:
-        raise ValueError("a non-zero 3-vector")
-    return v
-
-
-Direction = Annotated[Vec3, AfterValidator(_nonzero)]
-
-
-# ------------------------------------------------------------------------------------------ poses
-
-
-@config_dataclass
-class PoseAxes:
-    """A pose as the file writes it [m]; `x_axis` is made orthogonal to `z_axis`."""
-
-    position: Vec3
-    z_axis: Direction
-    x_axis: Direction
-
-
-@config_dataclass
-class CameraPose:
-    """The left camera as the file writes it [m]: where it is, the point it looks at, the world's up."""
-
-    position: Vec3
-    look_at: Vec3
-    up: Direction
-
-
-def _pose_from_axes(value: Any) -> Array:
-    if isinstance(value, np.ndarray) and value.shape == (4, 4):  # built already (dataclasses.replace)
-        return value
-    p = validate(PoseAxes, value)
-    R = frame_from_z_x(np.array(p.z_axis), np.array(p.x_axis))
-    if R is None:
-        raise ConfigError("x_axis", list(p.x_axis), f"a direction not parallel to z_axis {list(p.z_axis)}")
-    return transform(R, np.array(p.position))
-
-
-def _pose_looking_at(value: Any) -> Array:
-    if isinstance(value, np.ndarray) and value.shape == (4, 4):
-        return value
-    c = validate(CameraPose, value)
-    T = look_at(np.array(c.position), np.array(c.look_at), np.array(c.up))
-    if T is None:
-        raise ConfigError("look_at", list(c.look_at), "a point away from the camera position, not straight along `up`")
-    return T
-
-
-Pose = Annotated[np.ndarray, PlainValidator(_pose_from_axes)]  # 4x4 [m]
-
+from sim_bridge.config_types import (  # noqa: F401  (re-exported: the config's public names)
+    ARM_JOINT_COUNT,
+    CONFIG_DIR,
+    DEFAULT_SIM_CONFIG,
+    Array,
+    CameraPose,
+    Direction,
+    Fraction,
+    NonNegative,
+    Pose,
+    PoseAxes,
+    Positive,
+    Rgba,
+    Vec3,
+    pose_looking_at,
+)
+from sim_bridge.gap_config import RealityGap
 
 # ------------------------------------------------------------------------------------------ value objects
 
@@ -118,6 +67,9 @@ class ContactConfig:
     cone: Literal["elliptic", "pyramidal"]
     impratio: Annotated[Float, Field(ge=1.0)]
     noslip_iterations: Annotated[Int, Field(ge=0, le=100)]  # MuJoCo's post-solve that removes friction creep
+    # The PSM's shaft and wrist and the assistant's grasper collide with the needle, the boards and each
+    # other (off: only the jaw blades, the needle and the boards collide; docs/stack.md).
+    tool_collisions: Bool = False
 
     def __post_init__(self) -> None:
         if self.condim not in (1, 3, 4, 6):
@@ -242,6 +194,28 @@ class NeedleConfig:
 
 
 @config_dataclass
+class HandCompliance:
+    """The assistant's hand on a ~30 cm laparoscopic grasper as the needle feels it at the held point: a
+    6-DoF spring-damper on an inertia, in the grasper's frame (docs/reality-gap.md, "A compliant assistant",
+    gives the sources of the defaults)."""
+
+    stiffness: Positive  # [N/m] along each axis of the grasper frame
+    damping: NonNegative  # [N s/m]
+    mass: Positive  # [kg] hand and instrument, referred to the jaws
+    rot_stiffness: Positive  # [N m/rad] about each axis through the held point
+    rot_damping: NonNegative  # [N m s/rad]
+    rot_inertia: Positive  # [kg m^2] about each axis through the held point
+
+
+# docs/reality-gap.md "A compliant assistant": Tsuji et al. 1995 and Mussa-Ivaldi et al. 1985 (hand
+# endpoint impedance), Formica et al. 2012 (wrist), referred through a fulcrum at mid-instrument.
+DEFAULT_HAND = HandCompliance(stiffness=300.0, damping=15.0, mass=1.0, rot_stiffness=1.0, rot_damping=0.055,
+                              rot_inertia=3.0e-3)
+# MuJoCo's default solimp of an equality (docs/reality-gap.md: the weld's measured compliance).
+MUJOCO_DEFAULT_SOLIMP = (0.9, 0.95, 0.001)
+
+
+@config_dataclass
 class GrasperConfig:
     hold_arc_fraction_from_tip: Fraction  # where the assistant holds the needle (near the tail)
     shaft_direction: Direction  # world direction from the held point out along the shaft
@@ -250,6 +224,19 @@ class GrasperConfig:
     weld_solref: tuple[Positive, Positive]  # stiffness of the assistant's hold (not the scored grasp)
     retract_distance: NonNegative  # [m] how far the grasper backs off along its shaft after release
     retract_duration: Positive  # [s]
+    # weld: the needle welded to the mocap grasper (soft in MuJoCo's mass-scaled sense: docs/reality-gap.md);
+    # compliant: welded rigidly to a hand body on `compliance`'s springs, which the mocap pose drags.
+    hold: Literal["weld", "compliant"] = "weld"
+    # (dmin, dmax, width [m]) of the `weld` hold; MuJoCo's default is today's weld.
+    weld_solimp: tuple[Fraction, Fraction, Positive] = MUJOCO_DEFAULT_SOLIMP
+    # MuJoCo's weld torquescale [m] of the `weld` hold: its rotational stiffness grows with its square.
+    weld_torquescale: Annotated[Float, Field(gt=0.0, le=1000.0)] = 1.0
+    compliance: HandCompliance = DEFAULT_HAND
+
+    def __post_init__(self) -> None:
+        s = self.weld_solimp
+        if not (0.0 < s[0] <= s[1] < 1.0):
+            raise ConfigError("weld_solimp", list(s), "0 < dmin <= dmax < 1, width > 0 [m]")
 
 
 @config_dataclass
@@ -288,7 +275,7 @@ class CameraConfig:
     fovy_deg: Annotated[Float, Field(ge=1.0, le=170.0)]  # vertical field of view of the TRUE camera
     baseline: Annotated[Float, Field(ge=0.0005, le=0.05)]  # [m] left to right optical centre, along left x
     # Optical frame of the left camera (z forward, x right, y down), from the file's `pose`.
-    T_world_left: Annotated[np.ndarray, PlainValidator(_pose_looking_at), Field(validation_alias="pose")]
+    T_world_left: Annotated[np.ndarray, PlainValidator(pose_looking_at), Field(validation_alias="pose")]
     msaa_samples: Annotated[Int, Field(ge=0, le=16)]  # multisample anti-aliasing of the renderer (0 = off)
     shadows: Bool  # shadow and reflection passes of the renderer (off: ~1.4x faster on the CPU)
     light: LightConfig
@@ -298,21 +285,6 @@ class CameraConfig:
     def fovy(self) -> float:
         """Vertical field of view of the TRUE camera [rad]."""
         return math.radians(self.fovy_deg)
-
-
-@config_dataclass
-class RealityGap:
-    """How the TRUE robot differs from the nominal model. Zero gap: offsets 0, scale 1.
-
-    ``q_true = q_measured + joint_offsets`` (insertion: ``q_true = insertion_scale * q_measured + offset``).
-    """
-
-    joint_offsets: tuple[Float, Float, Float, Float, Float, Float]  # [rad, rad, m, rad, rad, rad]
-    insertion_scale: Annotated[Float, Field(ge=0.5, le=1.5)]  # [-]
-
-    @property
-    def is_zero(self) -> bool:
-        return all(o == 0.0 for o in self.joint_offsets) and self.insertion_scale == 1.0
 
 
 @config_dataclass

@@ -56,7 +56,15 @@ from sim_bridge.grasper import ASSISTANT_WELD, GRASPER_BODY, AssistantGrasper  #
 from sim_bridge.handles import BenchIds, MjHandles  # noqa: E402
 from sim_bridge.needle import NEEDLE_BODY, NEEDLE_JOINT, NeedleGeometry  # noqa: E402
 from sim_bridge.needle_task import ReleaseRule, TaskSpec, TaskState, is_success, read_task_state, task_reward  # noqa: E402
-from sim_bridge.psm_mjcf import GRIP_SITE, JAW_GEOMS, JAW_JOINTS, JAW_RGBA, JAW_SERVO, TIP_SITE  # noqa: E402
+from sim_bridge.psm_mjcf import (  # noqa: E402
+    GRIP_SITE,
+    JAW_GEOMS,
+    JAW_JOINTS,
+    JAW_RGBA,
+    JAW_SERVO,
+    TIP_SITE,
+    hide_collision_proxies,
+)
 from sim_bridge.reality_gap import JointGap  # noqa: E402
 from sim_bridge.robosuite_models import (  # noqa: E402
     GRIPPER_NAME,
@@ -198,6 +206,7 @@ class PsmNeedleEnv(ManipulationEnv):
         gprefix = self.robots[0].gripper["right"].naming_prefix
         for name in JAW_GEOMS:
             m.geom(gprefix + name).rgba = JAW_RGBA_VALUES
+        hide_collision_proxies(m)  # contact.tool_collisions: the proxies collide but are not drawn
         # A new model (first build or hard reset): new handles, ids, assistant and renderers.
         self._cameras.close()
         self.mj = MjHandles(m, self.sim.data._data)

@@ -39,6 +39,22 @@ class JointLimitViolation(InvalidCommand):
         super().__init__(f"command for joint {joint!r} = {value:.6g} is outside its limits [{lower:.6g}, {upper:.6g}]")
 
 
+class CommandOutsideRules(InvalidCommand):
+    """A command breaks a command rule other than a joint's range (`planner.command_rules`: ``rcm_cone``,
+    ``workspace``). Nothing was sent (never clamped).
+
+    Attributes: rule; quantity (e.g. ``tool tip z in /rc [m]``); value; lower, upper: the allowed range.
+    """
+
+    def __init__(self, rule: str, quantity: str, value: float, lower: float, upper: float) -> None:
+        self.rule = rule
+        self.quantity = quantity
+        self.value = value
+        self.lower = lower
+        self.upper = upper
+        super().__init__(f"command breaks rule {rule!r}: {quantity} = {value:.6g}, allowed [{lower:.6g}, {upper:.6g}]")
+
+
 class RenderError(SimBridgeError, RuntimeError):
     """Offscreen rendering could not start (no usable OpenGL/EGL context) or the renderer is closed."""
 

@@ -2,11 +2,13 @@
 
 Held: the assistant has released the needle and it stays in the jaws (contacts on both blades, the needle
 pose in the tip frame drifting less than `HOLD_DRIFT_TOLERANCE`) through a 10 mm lift held for 1 s.
-Where it landed: the arc fraction from the tip of the wire between the blades, and the angle between the
-jaws (tip z) and the needle plane (90 deg: jaws perpendicular to the plane, the needle-driver grasp).
+Where it landed: the arc fraction from the tip of the wire between the blades, the angle between the
+jaws (tip z) and the needle plane (90 deg: jaws perpendicular to the plane, the needle-driver grasp), and
+on which side of the jaws the needle's tip lies (`tip_side`). The suture-ready score compares these with
+the grasp plan (docs/scoring.md).
 Classes (the paper, §IV): success = held at the desired place; miss = not held, the jaws ended within
 4 mm of the wire; fail = not held, more than 20 mm away. Not held in between: `NO_GRASP`; held but away
-from the desired place: `HELD_ELSEWHERE`.
+from the desired place: `HELD_ELSEWHERE`. A trial whose loop raised is `ERROR`, whatever the world shows.
 """
 
 from __future__ import annotations
@@ -33,14 +35,46 @@ class GraspOutcome(StrEnum):
     MISS = "miss"
     NO_GRASP = "no_grasp"
     FAIL = "fail"
+    ERROR = "error"  # the trial's loop raised: never scored from the world (docs/scoring.md); not from `classify`
 
 
 @dataclass(frozen=True)
 class GraspPlacement:
     arc_fraction_from_tip: float  # [-] of the wire point between the jaws (nearest to the jaw midpoint)
-    jaw_plane_angle_deg: float  # [deg] between the jaw axis (tip z) and the needle plane
+    jaw_plane_angle_deg: float  # [deg] between the jaw axis (tip z) and the needle plane (`jaw_plane_angle_deg`)
     depth_in_jaws: float  # [m] from the jaw pivot along the jaws to that wire point
     jaws_to_wire: float  # [m] smallest distance from the jaw centre line to the wire's centre line
+    tip_side: int  # +1 / -1: the needle's tip leaves the jaws along +x_tip / -x_tip (`tip_side`)
+
+
+def jaw_plane_angle_deg(T_needle_tip: np.ndarray) -> float:
+    """The angle [deg] between the jaws' axis and the needle plane, in [0, 90]; 90 = the jaws perpendicular
+    to the plane, the needle-driver grasp (the SRC's "gripper orthogonal to the plane of the needle").
+
+    The LND's jaws extend from the hinge along +z_tip and close along +-y_tip (docs/frames.md, `tip`), so
+    "perpendicular to the needle plane" means z_tip along the plane's normal z_needle (either sign): the
+    angle is asin|z_tip . z_needle|. Its complement, ``90 - angle`` = acos|z_tip . z_needle|, is how far the
+    jaws are from perpendicular; it takes both the roll about the wire and the tilt within the jaw faces
+    (planner.grasp.params: ``asin(|cos roll cos tilt|)``). `T_needle_tip`: the tool tip in the needle frame.
+    """
+    return math.degrees(math.asin(min(1.0, abs(float(T_needle_tip[2, 2])))))
+
+
+def tip_side(T_needle_tip: np.ndarray, tangent_toward_tip_needle: np.ndarray) -> int:
+    """Which way the wire leaves the jaws toward the needle's tip: +1 along +x_tip, -1 along -x_tip.
+
+    A clamped wire crosses the jaws along the hinge axis x_tip (planner.grasp.params), one half of the
+    needle on each side; this says which half holds the tip. The grasp plan's flip branch (a half turn
+    about z_tip) is what changes it. `tangent_toward_tip_needle`: the wire's unit tangent at the grasp
+    point, toward the tip, in the needle frame.
+    """
+    return 1 if float(T_needle_tip[:3, 0] @ np.asarray(tangent_toward_tip_needle, dtype=float)) >= 0.0 else -1
+
+
+def planned_tip_side(T_needle_grasp: np.ndarray, phi_rad: float) -> int:
+    """`tip_side` of a grasp plan: its tool-tip pose in the planner's needle frame, at the polar angle of
+    its grasp point (``planner.grasp.params.NeedleGeometry.phi(s)``; the angle grows toward the tip)."""
+    return tip_side(T_needle_grasp, np.array([-math.sin(phi_rad), math.cos(phi_rad), 0.0]))
 
 
 def grasp_placement(gt: GroundTruth, jaw_length: float) -> GraspPlacement:
@@ -51,9 +85,8 @@ def grasp_placement(gt: GroundTruth, jaw_length: float) -> GraspPlacement:
     dists = [geo.distance_to_wire(p) for p in pts]
     k = int(np.argmin(dists))
     f = geo.fraction_of(pts[k])
-    z_jaw_in_needle = T_needle_tip[:3, 2]
-    angle = math.degrees(math.asin(min(1.0, abs(float(z_jaw_in_needle[2])))))
-    return GraspPlacement(f, angle, float(zs[k]), float(dists[k]))
+    return GraspPlacement(f, jaw_plane_angle_deg(T_needle_tip), float(zs[k]), float(dists[k]),
+                          tip_side(T_needle_tip, geo.tangent_toward_tip(f)))
 
 
 def in_both_jaws(assistant_holding: bool, contacts_a: int, contacts_b: int) -> bool:

@@ -1,9 +1,18 @@
 """The assistant's laparoscopic grasper: a position-driven (mocap) body that holds the needle near its tail.
 
 It can move the needle along scripted or random paths, hold it still and release it. Its hold is a MuJoCo
-weld between the grasper and the needle (``ASSISTANT_WELD``); that weld is the assistant's hand, not the
-grasp under test, and `release` switches it off for good so the PSM's grasp is judged on contacts and
-friction alone. After release the grasper backs away along its shaft.
+weld (``ASSISTANT_WELD``); that weld is the assistant's hand, not the grasp under test, and `release`
+switches it off for good so the PSM's grasp is judged on contacts and friction alone. After release the
+grasper backs away along its shaft. ``grasper.hold`` chooses what the weld ties the needle to:
+
+- ``weld`` (default): the mocap grasper itself. MuJoCo's weld is soft in a mass-scaled way: on this 0.2 g
+  needle it measures ~1 kN/m and ~8 mN m/rad (docs/reality-gap.md), a compliance with no physical source.
+- ``compliant``: a hand body (`HAND_BODY`) hung from the mocap grasper on six spring-damper joints (3
+  slides, 3 hinges through the held point; `HandCompliance`, in N/m and N m/rad), welded RIGIDLY to the
+  needle (`RIGID_WELD_SOLIMP`), so the hand's springs are the hold's only compliance. The PSM's closing jaws
+  push needle and hand together against the springs.
+
+The mocap pose is the hand's COMMAND (where the assistant means to hold it); `T_world_grasper` returns it.
 
 Paths are plain objects with ``T_world_grasper(t) -> (4, 4)`` in sim time [s]; `AssistantGrasper.update`
 evaluates the active path once per control tick (never per physics substep).
@@ -20,13 +29,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.frames import frame_from_z_x, inverse, quat_wxyz, rot_axis_angle, transform
-from sim_bridge.config import GrasperConfig, NeedleConfig
+from sim_bridge.config import MUJOCO_DEFAULT_SOLIMP, ContactConfig, GrasperConfig, NeedleConfig
 from sim_bridge.errors import SimStateError
 from sim_bridge.handles import MjHandles
 from sim_bridge.needle import NEEDLE_BODY, NeedleGeometry
+from sim_bridge.psm_mjcf import ASSISTANT_BITS, COLLISION_PROXY_SUFFIX, contact_attrs
 
-GRASPER_BODY = "assistant_grasper"
+GRASPER_BODY = "assistant_grasper"  # the mocap body: the assistant's commanded pose
+HAND_BODY = "assistant_hand"  # hold: compliant, the grasper's jaws on the hand's springs
+HAND_JOINTS = ("hand_x", "hand_y", "hand_z", "hand_rx", "hand_ry", "hand_rz")  # in the grasper frame
 ASSISTANT_WELD = "assistant_hold"
+# The compliant hold's weld between the hand and the needle, rigid next to the hand's springs: d = 0.9999
+# (MuJoCo's largest impedance) and torquescale 10 (rotational stiffness x 100) measure ~5e5 N/m and ~380
+# N m/rad on this needle (docs/reality-gap.md), so only the hand's springs give.
+RIGID_WELD_SOLIMP = (0.9999, 0.9999, 0.001)
+RIGID_WELD_TORQUESCALE = 10.0
 
 Array = NDArray[np.float64]
 
@@ -129,26 +146,61 @@ def _fmt(values: object) -> str:
     return " ".join(f"{float(v):.17g}" for v in np.ravel(values))
 
 
-def grasper_body(cfg: GrasperConfig, T_world_grasper: Array) -> ET.Element:
-    """The grasper as a mocap body with visual geoms only: a 5 mm shaft and two small jaws round the wire."""
+def _hand(body: ET.Element, cfg: GrasperConfig) -> ET.Element:
+    """The compliant hand: a child of the mocap body on 3 slide + 3 hinge spring-dampers (rest = the mocap
+    pose), carrying the hand-and-instrument inertia; gravity-compensated (the assistant holds its weight)."""
+    c = cfg.compliance
+    hand = ET.SubElement(body, "body", name=HAND_BODY, pos="0 0 0", gravcomp="1")
+    for k, name in enumerate(HAND_JOINTS):
+        axis = _fmt(np.eye(3)[k % 3])
+        kind, k_s, d_s = ("slide", c.stiffness, c.damping) if k < 3 else ("hinge", c.rot_stiffness, c.rot_damping)
+        ET.SubElement(hand, "joint", name=name, type=kind, axis=axis, pos="0 0 0", stiffness=_fmt([k_s]),
+                      springref="0", damping=_fmt([d_s]), limited="false")
+    ET.SubElement(hand, "inertial", pos="0 0 0", mass=_fmt([c.mass]), diaginertia=_fmt([c.rot_inertia] * 3))
+    return hand
+
+
+def grasper_body(cfg: GrasperConfig, T_world_grasper: Array, contact: ContactConfig | None = None) -> ET.Element:
+    """The grasper as a mocap body: a 5 mm shaft and two small jaws round the wire (visual geoms), on the
+    compliant hand (`_hand`) if ``cfg.hold`` is compliant; with ``contact.tool_collisions``, collision proxies
+    of them (group 0, invisible: `sim_bridge.psm_mjcf.hide_collision_proxies`)."""
     body = ET.Element("body", name=GRASPER_BODY, mocap="true", pos=_fmt(T_world_grasper[:3, 3]),
                       quat=_fmt(quat_wxyz(T_world_grasper[:3, :3])))
+    holder = _hand(body, cfg) if cfg.hold == "compliant" else body
     vis = {"contype": "0", "conaffinity": "0", "group": "1", "material": "grasper_steel"}
     r = 0.5 * cfg.shaft_diameter
-    ET.SubElement(body, "geom", name="grasper_shaft", type="cylinder", size=_fmt([r]),
-                  fromto=_fmt([0.0, 0.0, 0.006, 0.0, 0.0, cfg.shaft_length]), **vis)
-    for k, side in enumerate((1.0, -1.0)):
-        ET.SubElement(body, "geom", name=f"grasper_jaw_{k}", type="box", size="0.0008 0.0007 0.0035",
-                      pos=_fmt([0.0, side * 0.0012, 0.0025]), **vis)
+    shaft = {"fromto": _fmt([0.0, 0.0, 0.006, 0.0, 0.0, cfg.shaft_length])}
+    jaws = [{"size": "0.0008 0.0007 0.0035", "pos": _fmt([0.0, side * 0.0012, 0.0025])} for side in (1.0, -1.0)]
+    ET.SubElement(holder, "geom", name="grasper_shaft", type="cylinder", size=_fmt([r]), **shaft, **vis)
+    for k, jaw in enumerate(jaws):
+        ET.SubElement(holder, "geom", name=f"grasper_jaw_{k}", type="box", **jaw, **vis)
+    if contact is not None and contact.tool_collisions:
+        proxy = {"group": "0", "mass": "0", "rgba": "0 0 0 0", **contact_attrs(contact, ASSISTANT_BITS)}
+        # A capsule inside the drawn cylinder (its caps end where the cylinder ends).
+        ET.SubElement(holder, "geom", name="grasper_shaft" + COLLISION_PROXY_SUFFIX, type="capsule",
+                      size=_fmt([r]), fromto=_fmt([0.0, 0.0, 0.006 + r, 0.0, 0.0, cfg.shaft_length - r]), **proxy)
+        for k, jaw in enumerate(jaws):
+            ET.SubElement(holder, "geom", name=f"grasper_jaw_{k}" + COLLISION_PROXY_SUFFIX, type="box", **jaw,
+                          **proxy)
     return body
 
 
 def grasper_weld(cfg: GrasperConfig, T_needle_grasper_: Array) -> ET.Element:
-    """The assistant's hold: the needle's pose fixed in the grasper's frame (MuJoCo relpose of body2 in body1)."""
+    """The assistant's hold: the needle's pose fixed in the grasper's (or the compliant hand's) frame
+    (MuJoCo relpose of body2 in body1)."""
     T_grasper_needle = inverse(T_needle_grasper_)
-    return ET.Element("weld", name=ASSISTANT_WELD, body1=GRASPER_BODY, body2=NEEDLE_BODY,
+    compliant = cfg.hold == "compliant"
+    weld = ET.Element("weld", name=ASSISTANT_WELD, body1=HAND_BODY if compliant else GRASPER_BODY, body2=NEEDLE_BODY,
                       relpose=_fmt(np.r_[T_grasper_needle[:3, 3], quat_wxyz(T_grasper_needle[:3, :3])]),
                       solref=_fmt(cfg.weld_solref), active="true")
+    solimp = RIGID_WELD_SOLIMP if compliant else tuple(cfg.weld_solimp)
+    torquescale = RIGID_WELD_TORQUESCALE if compliant else cfg.weld_torquescale
+    # MuJoCo's defaults are not written: the MJCF of today's bench stays as it was.
+    if solimp != MUJOCO_DEFAULT_SOLIMP:
+        weld.set("solimp", _fmt(solimp))
+    if torquescale != 1.0:
+        weld.set("torquescale", _fmt([torquescale]))
+    return weld
 
 
 class AssistantGrasper:
@@ -159,6 +211,10 @@ class AssistantGrasper:
         self._cfg = cfg
         self._mocap = int(mj.model.body(GRASPER_BODY).mocapid[0])
         self._weld = int(mj.model.equality(ASSISTANT_WELD).id)
+        m = mj.model
+        joints = [m.joint(n).id for n in HAND_JOINTS] if cfg.hold == "compliant" else []
+        self._hand_qpos = np.array([m.jnt_qposadr[j] for j in joints], dtype=np.int64)
+        self._hand_dof = np.array([m.jnt_dofadr[j] for j in joints], dtype=np.int64)
         self.T_needle_grasper = T_needle_grasper_
         self._T_home = T_world_grasper0
         self._path: GrasperPath = HoldStill(T_world_grasper0)
@@ -178,6 +234,8 @@ class AssistantGrasper:
     def reset(self) -> None:
         self._holding = True
         self._data.eq_active[self._weld] = 1
+        self._data.qpos[self._hand_qpos] = 0.0  # the compliant hand at rest on its springs
+        self._data.qvel[self._hand_dof] = 0.0
         self._path = HoldStill(self._T_home)
         self._apply(self._T_home)
 

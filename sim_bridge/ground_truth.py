@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from planner.frames import inverse, transform
 from sim_bridge.camera_model import StereoRig
 from sim_bridge.config import SimConfig
-from sim_bridge.contacts import jaw_needle_contacts
+from sim_bridge.contacts import ContactLog, ContactSummary, jaw_needle_contacts
 from sim_bridge.errors import InvalidCommand
 from sim_bridge.grasper import AssistantGrasper
 from sim_bridge.handles import BenchIds, KinematicsSync, MjHandles, SimTime
@@ -27,12 +27,13 @@ class GroundTruth:
     """Reads the TRUE state through the MuJoCo handles, refreshing the kinematics first (`kinematics`)."""
 
     def __init__(self, mj: MjHandles, ids: BenchIds, kinematics: KinematicsSync, cfg: SimConfig,
-                 grasper: AssistantGrasper, clock: SimTime) -> None:
+                 grasper: AssistantGrasper, clock: SimTime, contacts: ContactLog | None = None) -> None:
         self._mj = mj
         self._ids = ids
         self._kinematics = kinematics
         self._grasper = grasper
         self._clock = clock
+        self._contacts = contacts
         self.needle_geometry = NeedleGeometry.from_config(cfg.needle)
         self.rig: StereoRig = StereoRig.from_config(cfg.camera)
         self.T_world_ws: Array = cfg.workspace.T_world_ws.copy()
@@ -94,6 +95,10 @@ class GroundTruth:
     def jaw_needle_contacts(self) -> tuple[int, int]:
         """Number of active contacts between the needle and (blade a, blade b)."""
         return jaw_needle_contacts(self._d, self._ids)
+
+    def unplanned_contacts(self) -> ContactSummary:
+        """Every contact since the reset other than the grasp and the assistant's hold (`ContactLog`)."""
+        return self._contacts.summary() if self._contacts is not None else ContactSummary(0, 0.0, ())
 
     def T_world_board(self, kind: str) -> Array:
         """The pose of the calibration board `kind` ("stereo" or "extrinsic")."""

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_bridge.config import ContactConfig, NeedleConfig
-from sim_bridge.psm_mjcf import BOARD_BITS, JAW_BITS, NEEDLE_BITS
+from sim_bridge.psm_mjcf import NEEDLE_BITS, contact_attrs
 
 NEEDLE_BODY = "needle"
 NEEDLE_JOINT = "needle_free"
@@ -94,15 +94,12 @@ def needle_body(cfg: NeedleConfig, contact: ContactConfig, geometry: NeedleGeome
     ET.SubElement(body, "freejoint", name=NEEDLE_JOINT)
     ET.SubElement(body, "site", name="needle_center", pos="0 0 0", size="0.0005", rgba="1 0 1 0", group="3")
     fractions = np.linspace(0.0, 1.0, cfg.segments + 1)
-    contact_attrs = {
-        "contype": str(NEEDLE_BITS), "conaffinity": str(JAW_BITS | BOARD_BITS), "condim": str(contact.condim),
-        "friction": _fmt(contact.friction), "solref": _fmt(contact.solref), "solimp": _fmt(contact.solimp),
-    }
+    wire_contact = contact_attrs(contact, NEEDLE_BITS)  # with the jaws and boards (and tools, if enabled)
     for k in range(cfg.segments):
         a, b = geometry.point(fractions[k]), geometry.point(fractions[k + 1])
         ET.SubElement(body, "geom", name=f"needle_wire_{k}", type="capsule", size=_fmt([geometry.wire_radius]),
                       fromto=_fmt(np.r_[a, b]), density=_fmt([cfg.density]), material="needle_steel",
-                      group="0", **contact_attrs)
+                      group="0", **wire_contact)
     half = 0.5 * cfg.markers.length / cfg.radius  # half the marker's arc angle [rad]
     for name, f in zip(MARKER_GEOMS, cfg.markers.arc_fractions_from_tip, strict=True):
         # A short straight sleeve, tangent to the arc at the marker point (its midpoint lies exactly on the

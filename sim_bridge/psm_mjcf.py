@@ -9,8 +9,11 @@ The root body ``base`` sits at the RCM; the body ``right_hand`` is the tool-tip 
 its y-z plane, ``jaw = q_blade_a + q_blade_b``) are a separate gripper MJCF, as robosuite wants.
 Actuators: one MuJoCo position servo per arm joint and one for the jaw tendon (see `jaw_element`).
 
-Collision: only the jaw blades collide (contype `JAW_BITS`), with the needle and the boards; every other
-arm geom is visual (group 1, no contacts). The arm bodies have ``gravcomp="1"``: the dVRK PSM is
+Collision: the jaw blades collide (contype `JAW_BITS`), with the needle and the boards; every other arm geom
+is visual (group 1, no contacts). With ``contact.tool_collisions`` the shaft, the wrist clevis and the jaw
+pulley get collision proxies (group 0, named ``*_collision``, hidden in the images by
+`hide_collision_proxies`) that collide with the needle, the boards and the assistant's grasper, and the
+blades collide with the grasper too (`conaffinity`). The arm bodies have ``gravcomp="1"``: the dVRK PSM is
 counterbalanced and its PID holds it, so gravity does not load the servos.
 """
 
@@ -37,10 +40,20 @@ GRIP_SITE = "grip_site"  # the middle of the jaws (robosuite's gripper site of t
 # The blade-symmetry constraint: time constant 2 ms (>= 2 timesteps at 1 ms), critically damped.
 JAW_SYMMETRY_SOLREF = (0.002, 1.0)
 
-# Contact bit masks (contype/conaffinity): needle <-> jaws, needle <-> boards, jaws <-> boards.
+# Contact bit masks (contype/conaffinity): needle <-> jaws, needle <-> boards, jaws <-> boards; with tool
+# collisions also the PSM's shaft/wrist (TOOL) and the assistant's grasper (ASSISTANT) with the needle, the
+# boards and each other. TOOL and the blades never collide (the wrist holds the blades: no self-contacts).
 NEEDLE_BITS = 1
 JAW_BITS = 2
 BOARD_BITS = 4
+TOOL_BITS = 8
+ASSISTANT_BITS = 16
+_AFFINITY = {NEEDLE_BITS: JAW_BITS | BOARD_BITS, JAW_BITS: NEEDLE_BITS | BOARD_BITS, BOARD_BITS: NEEDLE_BITS | JAW_BITS,
+             TOOL_BITS: 0, ASSISTANT_BITS: 0}
+_TOOL_AFFINITY = {NEEDLE_BITS: TOOL_BITS | ASSISTANT_BITS, JAW_BITS: ASSISTANT_BITS,
+                  BOARD_BITS: TOOL_BITS | ASSISTANT_BITS, TOOL_BITS: NEEDLE_BITS | BOARD_BITS | ASSISTANT_BITS,
+                  ASSISTANT_BITS: NEEDLE_BITS | JAW_BITS | BOARD_BITS | TOOL_BITS}
+COLLISION_PROXY_SUFFIX = "_collision"  # collision copies of visual geoms: invisible (hide_collision_proxies)
 
 SHAFT_RADIUS = 0.0042  # [m] the 8.4 mm EndoWrist shaft (visual)
 CANNULA_RADIUS = 0.0045  # [m] visual
@@ -61,11 +74,27 @@ def _placement(spec: object) -> np.ndarray:
     return np.array(link_entries(spec, 0.0, math.sin, math.cos))  # type: ignore[arg-type]
 
 
-def _contact_attrs(contact: ContactConfig, bits: int, affinity: int) -> dict[str, str]:
+def conaffinity(bits: int, tool_collisions: bool) -> int:
+    """What a geom of class `bits` collides with (MuJoCo pairs geoms when contype & conaffinity overlap)."""
+    return _AFFINITY[bits] | (_TOOL_AFFINITY[bits] if tool_collisions else 0)
+
+
+def contact_attrs(contact: ContactConfig, bits: int) -> dict[str, str]:
+    """The MJCF contact attributes of a geom of class `bits`: the tuned grasp settings (docs/stack.md)."""
     return {
-        "contype": str(bits), "conaffinity": str(affinity), "condim": str(contact.condim),
-        "friction": _fmt(contact.friction), "solref": _fmt(contact.solref), "solimp": _fmt(contact.solimp),
+        "contype": str(bits), "conaffinity": str(conaffinity(bits, contact.tool_collisions)),
+        "condim": str(contact.condim), "friction": _fmt(contact.friction), "solref": _fmt(contact.solref),
+        "solimp": _fmt(contact.solimp),
     }
+
+
+def hide_collision_proxies(model: object) -> None:
+    """Make the ``*_collision`` proxies invisible (alpha 0: MuJoCo does not draw them). robosuite repaints
+    group-0 geoms in its debug colours; the images must show only the visual geoms, as without proxies."""
+    m = model  # mujoco.MjModel
+    for g in range(m.ngeom):  # type: ignore[attr-defined]
+        if m.geom(g).name.endswith(COLLISION_PROXY_SUFFIX):  # type: ignore[attr-defined]
+            m.geom_rgba[g, 3] = 0.0  # type: ignore[attr-defined]
 
 
 def check_arm_config(params: PSMParams, arm: ArmConfig) -> None:
@@ -75,8 +104,9 @@ def check_arm_config(params: PSMParams, arm: ArmConfig) -> None:
         raise ConfigError("arm.links", list(arm.link_names), f"one entry per joint, in chain order: {list(names)}")
 
 
-def arm_element(params: PSMParams, arm: ArmConfig) -> ET.Element:
-    """The robosuite robot MJCF (``<mujoco>``) of the arm, without the jaws."""
+def arm_element(params: PSMParams, arm: ArmConfig, contact: ContactConfig | None = None) -> ET.Element:
+    """The robosuite robot MJCF (``<mujoco>``) of the arm, without the jaws; with ``contact.tool_collisions``
+    the shaft and wrist get collision proxies."""
     check_arm_config(params, arm)
     root = ET.Element("mujoco", model="dvrk_psm")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")  # robosuite's base.xml says the same
@@ -97,7 +127,8 @@ def arm_element(params: PSMParams, arm: ArmConfig) -> ET.Element:
         ET.SubElement(actuators, "position", name=f"servo_{spec.name}", joint=spec.name, kp=_fmt(dyn.kp),
                       dampratio=_fmt(arm.dampratio), ctrllimited="false",
                       forcelimited="true", forcerange=_fmt((-dyn.force_limit, dyn.force_limit)))
-        _link_visuals(body, params, i, placements)
+        _link_visuals(body, params, i, placements, contact if contact is not None and contact.tool_collisions
+                      else None)
         parent = body
     tip = ET.SubElement(parent, "body", name=EEF_BODY, pos="0 0 0", quat=_fmt(quat_wxyz(params.R_6_tip)))
     ET.SubElement(tip, "site", name="right_center", pos="0 0 0", size="0.0005", rgba="0 1 0 0", group="3")
@@ -105,8 +136,17 @@ def arm_element(params: PSMParams, arm: ArmConfig) -> ET.Element:
     return root
 
 
-def _link_visuals(body: ET.Element, params: PSMParams, i: int, placements: list[np.ndarray]) -> None:
-    """Visual geoms (group 1, no contacts), placed from the kinematics: cannula, shaft, wrist clevis."""
+def _proxy(body: ET.Element, contact: ContactConfig | None, name: str, **shape: str) -> None:
+    """A collision copy of a visual geom (group 0, `TOOL_BITS`, the tuned contact settings), if enabled."""
+    if contact is not None:
+        ET.SubElement(body, "geom", name=name + COLLISION_PROXY_SUFFIX, group="0", mass="0", rgba="0 0 0 0",
+                      **shape, **contact_attrs(contact, TOOL_BITS))
+
+
+def _link_visuals(body: ET.Element, params: PSMParams, i: int, placements: list[np.ndarray],
+                  contact: ContactConfig | None) -> None:
+    """Visual geoms (group 1, no contacts), placed from the kinematics: cannula, shaft, wrist clevis; with
+    `contact`, collision proxies of the shaft (a capsule inside the drawn cylinder), clevis and pulley."""
     visual = {"contype": "0", "conaffinity": "0", "group": "1"}
     n = params.n_joints
     # The insertion axis is z of the insertion link's frame; in the pitch link's frame it is the z column
@@ -122,14 +162,20 @@ def _link_visuals(body: ET.Element, params: PSMParams, i: int, placements: list[
         back = -placements[i][:3, :3].T @ placements[i][:3, 3]
         ET.SubElement(body, "geom", name="shaft", type="cylinder", size=_fmt([SHAFT_RADIUS]),
                       fromto=_fmt(np.r_[back, 0.0, 0.0, -0.003]), rgba=SHAFT_RGBA, **visual)
+        # A capsule (cheap, robust contacts) whose distal cap ends where the drawn shaft ends.
+        _proxy(body, contact, "shaft", type="capsule", size=_fmt([SHAFT_RADIUS]),
+               fromto=_fmt(np.r_[back, 0.0, 0.0, -0.003 - SHAFT_RADIUS]))
     if insertion + 1 < i < n - 1:
         # Wrist pitch link: the clevis from the pitch axis to the yaw axis (the next link's origin).
         nxt = placements[i + 1][:3, 3]
         ET.SubElement(body, "geom", name="wrist_clevis", type="capsule", size=_fmt([WRIST_RADIUS]),
                       fromto=_fmt(np.r_[0.0, 0.0, 0.0, nxt]), rgba=JAW_RGBA, **visual)
+        _proxy(body, contact, "wrist_clevis", type="capsule", size=_fmt([WRIST_RADIUS]),
+               fromto=_fmt(np.r_[0.0, 0.0, 0.0, nxt]))
     if i == n - 1:
         ET.SubElement(body, "geom", name="jaw_pulley", type="cylinder", size=_fmt([0.0018, 0.0012]),
                       rgba=JAW_RGBA, **visual)
+        _proxy(body, contact, "jaw_pulley", type="cylinder", size=_fmt([0.0018, 0.0012]))
 
 
 def jaw_element(params: PSMParams, jaw: JawDynamics, contact: ContactConfig) -> ET.Element:
@@ -166,7 +212,7 @@ def jaw_element(params: PSMParams, jaw: JawDynamics, contact: ContactConfig) -> 
         ET.SubElement(blade, "inertial", pos=_fmt(center), mass=_fmt(m), diaginertia=_fmt(inertia))
         ET.SubElement(blade, "geom", name=geom, type="box", size=_fmt([0.5 * w, 0.5 * t, 0.5 * length]),
                       pos=_fmt(center), rgba=JAW_RGBA, group="0", mass="0",
-                      **_contact_attrs(contact, JAW_BITS, NEEDLE_BITS | BOARD_BITS))
+                      **contact_attrs(contact, JAW_BITS))
     tendons = ET.SubElement(root, "tendon")
     fixed = ET.SubElement(tendons, "fixed", name=JAW_TENDON)
     for name in JAW_JOINTS:
@@ -190,7 +236,7 @@ def to_string(root: ET.Element) -> str:
 
 def standalone_xml(params: PSMParams, arm: ArmConfig, contact: ContactConfig, timestep: float = 0.001) -> str:
     """Arm + jaws in one MJCF, without robosuite (for checks and probes): the jaws merged into ``right_hand``."""
-    root = arm_element(params, arm)
+    root = arm_element(params, arm, contact)
     jaws = jaw_element(params, arm.jaw, contact)
     ET.SubElement(root, "option", timestep=_fmt([timestep]), cone=contact.cone, impratio=_fmt([contact.impratio]),
                   integrator="implicitfast", noslip_iterations=str(contact.noslip_iterations))

@@ -82,7 +82,7 @@ class DvrkPsm(ManipulatorModel):
     def __init__(self, idn: int | str = 0) -> None:
         build = current_build()
         self._q_init = np.array(build.q_init, dtype=np.float64)
-        super().__init__(write_xml(arm_element(build.params, build.arm), "dvrk_psm"), idn=idn)
+        super().__init__(write_xml(arm_element(build.params, build.arm, build.contact), "dvrk_psm"), idn=idn)
 
     @property
     def default_base(self) -> str:

@@ -21,7 +21,7 @@ from sim_bridge.config import BoardSpec, SimConfig
 from sim_bridge.errors import CameraCannotSeeNeedle
 from sim_bridge.grasper import T_needle_grasper, grasper_body, grasper_weld
 from sim_bridge.needle import NeedleGeometry, needle_assets, needle_body
-from sim_bridge.psm_mjcf import BOARD_BITS, JAW_BITS, NEEDLE_BITS
+from sim_bridge.psm_mjcf import BOARD_BITS, conaffinity
 
 Array = NDArray[np.float64]
 
@@ -57,7 +57,8 @@ class SceneLayout:
 
 
 def _board_geoms(parent: ET.Element, prefix: str, T_parent_board: Array, nx: int, ny: int, square: float,
-                 x0: float, y0: float, margin: float, thickness: float, collide: bool) -> None:
+                 x0: float, y0: float, margin: float, thickness: float, collide: bool,
+                 tool_collisions: bool = False) -> None:
     """A checkerboard lying in the x-y plane of `T_parent_board`, printed face toward +z AT z = 0.
 
     Squares span x in [x0 + a s, x0 + (a+1) s], y in [y0 + b s, y0 + (b+1) s]; square (0, 0) is dark.
@@ -70,8 +71,8 @@ def _board_geoms(parent: ET.Element, prefix: str, T_parent_board: Array, nx: int
     cx, cy = x0 + 0.5 * nx * square, y0 + 0.5 * ny * square
     hx, hy = 0.5 * nx * square + margin, 0.5 * ny * square + margin
     back = T_parent_board @ np.array([cx, cy, -INK_HEIGHT - 0.5 * thickness, 1.0])
-    attrs = {"contype": str(BOARD_BITS), "conaffinity": str(NEEDLE_BITS | JAW_BITS)} if collide else \
-        {"contype": "0", "conaffinity": "0"}
+    attrs = {"contype": str(BOARD_BITS), "conaffinity": str(conaffinity(BOARD_BITS, tool_collisions))} if collide \
+        else {"contype": "0", "conaffinity": "0"}
     ET.SubElement(parent, "geom", name=f"{prefix}_backing", type="box", size=_fmt([hx, hy, 0.5 * thickness]),
                   pos=_fmt(back[:3]), quat=q, material="board_white", group="1", **attrs)
     size = _fmt([0.5 * square, 0.5 * square, 0.5 * INK_HEIGHT])
@@ -94,7 +95,8 @@ def _workspace(world: ET.Element, cfg: SimConfig) -> None:
     # Wall y = 0: board x along ws z, board y along ws x, face toward +y.
     wall_y = T @ transform(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), np.zeros(3))
     for name, Tb in (("ws_floor", floor), ("ws_wall_x0", wall_x), ("ws_wall_y0", wall_y)):
-        _board_geoms(world, name, Tb, n, n, s, 0.0, 0.0, 0.0, t, collide=True)
+        _board_geoms(world, name, Tb, n, n, s, 0.0, 0.0, 0.0, t, collide=True,
+                     tool_collisions=cfg.contact.tool_collisions)
 
 
 def calibration_board_body(name: str, spec: BoardSpec) -> ET.Element:
@@ -152,7 +154,7 @@ def arena_element(cfg: SimConfig) -> tuple[ET.Element, SceneLayout]:
     world.append(needle_body(cfg.needle, cfg.contact, geometry))
     T_ng = T_needle_grasper(cfg.grasper, cfg.needle, geometry)
     T_wg = cfg.needle.T_world_needle @ T_ng
-    world.append(grasper_body(cfg.grasper, T_wg))
+    world.append(grasper_body(cfg.grasper, T_wg, cfg.contact))
     world.append(calibration_board_body(STEREO_BOARD, cfg.calibration.stereo_board))
     world.append(calibration_board_body(EXTRINSIC_BOARD, cfg.calibration.extrinsic_board))
     equality = ET.SubElement(root, "equality")

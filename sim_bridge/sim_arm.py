@@ -1,23 +1,29 @@
 """The simulated PSM behind `ArmInterface` / `JawInterface` (CRTK names).
 
-Commands are checked (shape, finite, within the NOMINAL limits of the kinematic config) and refused with a
-typed error naming the joint, value and range: a second line of defence behind the servo; nothing is
-ever clamped. An accepted command becomes the target of MuJoCo's joint position servos, written once per
+Commands are checked (shape, finite, then the command rules of `planner.command_rules`: the NOMINAL joint
+limits of the kinematic config with the insertion >= the 45 mm RCM rule, and the cone and tip box when
+given `command_rules` with them; docs/psm.md) and refused with a typed error naming the joint or quantity,
+value and range: a second line of defence behind the servo and the task's path check; nothing is ever
+clamped. An accepted command becomes the target of MuJoCo's joint position servos, written once per
 control tick: ``ctrl = q_true_cmd + (kv / kp) * v_true_cmd`` (velocity feed-forward, the velocity being the
 finite difference of successive streamed commands, or the trajectory's velocity for `move_jp`).
-Measurements are the TRUE joints mapped back through the reality gap (what the encoders would say).
+Measurements are the TRUE joints mapped back through the reality gap (what the encoders would say). A
+gap with non-rigid parts (`RealityGap.is_rigid` false) adds `GapDynamics`: the servo stops short, the link
+lags through backlash, the wrist deflects under the grip and the shaft sags, and `measured_js` reads the
+motor side (docs/reality-gap.md, "Presets"); `gap_state` snapshots it for the trial record.
 """
 
 from __future__ import annotations
 
-import math
-
+import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from planner.command_rules import JOINT_RULES, CommandLimits, CommandRules
 from planner.kinematics import PSM
 from planner.psm_params import JawSpec, PSMParams
-from sim_bridge.errors import InvalidCommand, JointLimitViolation
+from sim_bridge.errors import CommandOutsideRules, InvalidCommand, JointLimitViolation
+from sim_bridge.gap_model import GapDynamics, GapState, grip_load
 from sim_bridge.handles import BenchIds, MjHandles, SimTime
 from sim_bridge.interfaces import CartesianState, JointState
 from sim_bridge.reality_gap import JointGap
@@ -114,13 +120,17 @@ class SimArm:
     """
 
     def __init__(self, mj: MjHandles, ids: BenchIds, targets: NDArray[np.float64], params: PSMParams,
-                 gap: JointGap, clock: SimTime, velocity_feedforward: bool) -> None:
+                 gap: JointGap, clock: SimTime, velocity_feedforward: bool,
+                 command_rules: CommandRules | None = None) -> None:
         self._d = mj.data
         self._ids = ids
         self._targets = targets
         self._clock = clock
         p = params
         self._nominal = PSM(p)
+        # Default: the joint rules only (the sim config has no cone or box; the servo's are SafetyConfig's).
+        self._rules = command_rules or CommandRules(self._nominal, CommandLimits.for_psm(self._nominal,
+                                                                                       velocity_scale=None))
         self._names = tuple(j.name for j in p.joints)
         self._lower = [j.lower for j in p.joints]
         self._upper = [j.upper for j in p.joints]
@@ -134,6 +144,14 @@ class SimArm:
         self._setpoint_v = np.zeros(n)
         self._traj: QuinticMove | None = None
         self._last_servo_tick = -10
+        self._mj = mj
+        self._dyn: GapDynamics | None = None
+        self._ff_true = np.zeros(n)  # the last command's velocity feed-forward, TRUE coordinates
+        if gap.config is not None and not gap.config.is_rigid:
+            R_world_rc = self._d.xmat[ids.rcm_body].reshape(3, 3)
+            self._dyn = GapDynamics(gap.config, gap, self._nominal, R_world_rc.T @ mj.model.opt.gravity)
+            self._jaw_torque_limit = float(mj.model.actuator_forcerange[ids.jaw_ctrl][1])
+            self._start_gap_episode(None)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -147,7 +165,8 @@ class SimArm:
 
     def measured_js(self) -> JointState:
         d, ids = self._d, self._ids
-        q = self._gap.to_measured(d.qpos[ids.arm_qpos_adr])
+        q = self._gap.to_measured(d.qpos[ids.arm_qpos_adr]) if self._dyn is None \
+            else self._dyn.measured(d.qpos[ids.arm_qpos_adr], self._grip_load())
         v = d.qvel[ids.arm_dof_adr] / self._gap.scales
         return JointState(self._names, q, v, d.actuator_force[ids.arm_ctrl].copy(), self._clock.now())
 
@@ -163,10 +182,12 @@ class SimArm:
 
     def _check(self, q: ArrayLike) -> NDArray[np.float64]:
         v = _as_command(q, len(self._names), "joint command")
-        for name, x, lo, hi in zip(self._names, v.tolist(), self._lower, self._upper, strict=True):
-            if not lo <= x <= hi or math.isnan(x):
-                raise JointLimitViolation(name, x, lo, hi)
-        return v
+        bad = self._rules.position_violation(v)
+        if bad is None:
+            return v
+        if bad.rule in JOINT_RULES:  # the insertion rule reports its 45 mm as the lower limit
+            raise JointLimitViolation(bad.quantity, bad.value, bad.lower, bad.upper)
+        raise CommandOutsideRules(bad.rule, bad.quantity, bad.value, bad.lower, bad.upper)
 
     def servo_jp(self, q: ArrayLike) -> None:
         qc = self._check(q)
@@ -189,7 +210,12 @@ class SimArm:
     def _apply(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> None:
         self._setpoint = q
         self._setpoint_v = v
-        self._targets[:-1] = self._gap.to_true(q) + self._ff * self._gap.velocity_to_true(v)
+        if self._dyn is None:
+            self._targets[:-1] = self._gap.to_true(q) + self._ff * self._gap.velocity_to_true(v)
+            return
+        self._dyn.command(q)
+        self._ff_true = self._ff * self._gap.velocity_to_true(v)
+        self._targets[:-1] = self._dyn.true_joints(self._grip_load()) + self._ff_true
 
     def _before_step(self, t_next: float) -> None:
         if self._traj is not None:
@@ -198,10 +224,45 @@ class SimArm:
             if t_next >= self._traj.t_end:
                 self._traj = None
         self._jaw._before_step(t_next)
+        if self._dyn is not None:  # the grip load changes while the arm holds still
+            self._targets[:-1] = self._dyn.true_joints(self._grip_load()) + self._ff_true
 
-    def _reset(self) -> None:
+    def _reset(self, episode_seed: int | None = None) -> None:
         self._traj = None
         self._setpoint = self._gap.to_measured(self._targets[:-1].copy())
         self._setpoint_v = np.zeros(len(self._names))
         self._last_servo_tick = -10
         self._jaw._reset()
+        if self._dyn is not None:
+            self._start_gap_episode(episode_seed)
+
+    # ------------------------------------------------------------------------- the reality gap
+
+    def _grip_load(self) -> float:
+        return grip_load(float(self._d.actuator_force[self._ids.jaw_ctrl]), self._jaw_torque_limit)
+
+    def _start_gap_episode(self, episode_seed: int | None) -> None:
+        """Draw the episode's random gap and put the TRUE arm at rest where it now holds the home command
+        (the env reset it to the rigid map's home)."""
+        assert self._dyn is not None
+        self._setpoint = self._gap.to_measured(self._targets[:-1].copy())  # the home command
+        self._dyn.reset(self._setpoint, episode_seed)
+        self._ff_true = np.zeros(len(self._names))
+        q_true = self._dyn.true_joints(0.0)
+        self._targets[:-1] = q_true
+        d, ids = self._d, self._ids
+        d.qpos[ids.arm_qpos_adr] = q_true
+        d.qvel[ids.arm_dof_adr] = 0.0
+        mujoco.mj_forward(self._mj.model, d)
+
+    def gap_state(self) -> GapState:
+        """The reality gap now, for the trial record (ground truth: never for the control loop)."""
+        d, ids = self._d, self._ids
+        q_true = d.qpos[ids.arm_qpos_adr].copy()
+        q_meas = self.measured_js().position
+        if self._dyn is not None:
+            return self._dyn.state(self._clock.now(), q_meas, q_true, self._grip_load())
+        z = np.zeros(len(self._names))
+        c = self._setpoint.copy()
+        return GapState(self._clock.now(), c, c.copy(), c.copy(), q_meas, q_true, self._gap.offsets.copy(), z, z.copy(),
+                        z.copy(), z.copy(), 0.0)

@@ -25,6 +25,7 @@ from planner.psm_params import PSMParams, load_psm_params
 from sim_bridge._robosuite import import_robosuite
 from sim_bridge.calibration_scene import CalibrationSession
 from sim_bridge.config import DEFAULT_SIM_CONFIG, SimConfig, load_sim_config
+from sim_bridge.contacts import ContactLog
 from sim_bridge.errors import SimStateError
 from sim_bridge.grasper import AssistantGrasper
 from sim_bridge.ground_truth import GroundTruth
@@ -79,7 +80,9 @@ class SimWorld:
         self.arm = SimArm(mj, ids, env.action_targets, self.params, self.gap, self._ticks,
                           cfg.arm.velocity_feedforward)
         self.clock = SimClock(self)
-        self.ground_truth = GroundTruth(mj, ids, self._kinematics, cfg, self.grasper, self._ticks)
+        # Every unplanned contact, per tick (ground truth for the record: `GroundTruth.unplanned_contacts`).
+        self.contacts = ContactLog(mj, ids, lambda: self.grasper.is_holding)
+        self.ground_truth = GroundTruth(mj, ids, self._kinematics, cfg, self.grasper, self._ticks, self.contacts)
         self._camera: SimCamera | None = None
         self.episode_seed: int | None = None  # see `reset`
         self._closed = False
@@ -120,6 +123,7 @@ class SimWorld:
         self.grasper.update(t_next)
         self.env.step(self.env.action_targets)
         self._ticks.advance()
+        self.contacts.update(self._ticks.now())
         if self._camera is not None:
             self._camera._after_step(self._ticks.now())
 
@@ -163,7 +167,8 @@ class SimWorld:
         self._ticks.reset()
         self._kinematics.mark_synced()
         self.grasper.reset()
-        self.arm._reset()
+        self.contacts.reset()
+        self.arm._reset(episode_seed)
         if self._camera is not None:
             self._camera._reset(episode_seed)
 

@@ -7,6 +7,7 @@ Module map (one concept each):
   the arm, camera and clock interfaces and the assistant; `EpisodeObserver`, the hooks everything else
   uses.
 - `scorer`: `GroundTruthScorer`, the only part that reads ground truth to judge the trial (`Score`).
+- `suture`: the suture-ready verdict (six checks) from what the scorer measured.
 - `observers`: the picture's arrays (`TrialTrace`), the streamed setpoints (`CommandLog`), the GIF
   (`EpisodeVideo`).
 - `record`: `TrialRecord`, the typed record, and its JSON line of ``trials.jsonl``.

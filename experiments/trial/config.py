@@ -8,6 +8,7 @@ from pydantic import Field
 
 from experiments.assistant import AssistantConfig
 from experiments.calibration import CalibrationConfig
+from experiments.trial.compute import ComputeConfig
 from planner.schema import Bool, Float, Int, Str, config_dataclass
 from servo.config import ServoConfig
 from servo.task import TaskConfig
@@ -19,6 +20,9 @@ class ScoringConfig:
     desired_fraction_from_tip: Float = Field(2.0 / 3.0, ge=0.0, le=1.0)
     # Held within 2 prior standard deviations (s_std 0.05) of it counts as the desired place.
     fraction_tolerance: Float = Field(0.1, ge=0.0, le=1.0)
+    # Suture-ready: the jaws within this of perpendicular to the needle plane (issue 13; the SRC's "gripper
+    # orthogonal to the plane of the needle"; docs/scoring.md#suture-ready) [deg].
+    jaw_perpendicular_tolerance_deg: Float = Field(10.0, ge=0.0, le=90.0)
 
 
 @config_dataclass
@@ -39,3 +43,5 @@ class TrialConfig:
     scoring: ScoringConfig = Field(default_factory=ScoringConfig)
     servo: ServoConfig = Field(default_factory=lambda: ServoConfig(control_rate_hz=500.0))
     task: TaskConfig = Field(default_factory=TaskConfig)
+    # Compute latency on the sim clock (experiments/trial/compute.py); off by default: today's records.
+    compute: ComputeConfig = Field(default_factory=ComputeConfig)

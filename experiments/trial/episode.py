@@ -13,12 +13,14 @@ and never reads anything back from them.
 from __future__ import annotations
 
 import traceback
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from estimation.pipeline import NeedlePipeline
 from estimation.state import NeedleEstimate
 from experiments.assistant import AssistantScript
+from experiments.trial.compute import ComputeLatency, PerceptionQueue
 from servo.task import TERMINAL, PickupTask, TaskOutput, TaskState
 from sim_bridge.interfaces import ArmInterface, CameraInterface, ClockInterface, StereoFrame
 
@@ -45,7 +47,7 @@ class EpisodeObserver:
 @dataclass(frozen=True)
 class EpisodeEnd:
     """Why the episode ended: the task's last reason, the time budget, or an exception (`error` holds
-    its type, message and traceback; the trial is still scored)."""
+    its type, message and traceback; the trial's outcome is then `error`, docs/scoring.md)."""
 
     reason: str
     error: str | None = None
@@ -59,7 +61,7 @@ class Episode:
 
     def __init__(self, arm: ArmInterface, camera: CameraInterface, clock: ClockInterface,
                  pipeline: NeedlePipeline, task: PickupTask, assistant: AssistantScript, time_budget_s: float,
-                 observers: Sequence[EpisodeObserver] = ()) -> None:
+                 observers: Sequence[EpisodeObserver] = (), compute: ComputeLatency | None = None) -> None:
         self.arm, self.camera, self.clock = arm, camera, clock
         self.pipeline, self.task, self.assistant = pipeline, task, assistant
         self.time_budget_s = time_budget_s
@@ -68,13 +70,22 @@ class Episode:
         self.end: EpisodeEnd | None = None
         self._frame_index = -1
         self._state = task.state
+        # Compute on the sim clock (experiments/trial/compute.py): all latencies 0 unless the config enables them.
+        self.compute = compute or ComputeLatency()
+        self._perception = PerceptionQueue(self.compute.perception_s)
+        self.task.planning_latency_s = self.compute.planning_s
+        self._commands: deque[TaskOutput] = deque()  # computed, not yet streamed (control latency)
 
     def start(self) -> None:
         """The assistant starts its script and the task starts from the measured joints and jaw."""
         t = self.clock.now()
         self.assistant.start(t)
-        self.task.start(t, self.arm.measured_js().position, float(self.arm.jaw.measured_js().position[0]))
+        q0, jaw0 = self.arm.measured_js().position, float(self.arm.jaw.measured_js().position[0])
+        self.task.start(t, q0, jaw0)
         self._state = self.task.state
+        # Until the first command is computed the arm holds where it is.
+        self._commands.extend(TaskOutput(t, self._state, q0, jaw0, "hold")
+                              for _ in range(self.compute.control_delay_ticks))
 
     def step(self) -> bool:
         """One control tick; False once the episode has ended (nothing is streamed on that tick)."""
@@ -85,6 +96,8 @@ class Episode:
         frame = self.camera.latest()
         if frame is not None and frame.index != self._frame_index:
             self._frame_index = frame.index
+            self._perception.submit(frame, t)
+        for frame in self._perception.ready(t):  # with no perception latency: the frame just delivered
             self.estimate = self.pipeline.process(frame.left, frame.right, frame.t)
             for o in self.observers:
                 o.on_frame(frame, self.estimate, self.task.state)
@@ -104,12 +117,14 @@ class Episode:
         if t >= self.time_budget_s:
             self.end = EpisodeEnd(f"trial time budget of {self.time_budget_s:g} s spent in state {state.value}")
             return False
-        self.arm.servo_jp(out.q)
-        self.arm.jaw.servo_jp(out.jaw)
+        self._commands.append(out)
+        sent = self._commands.popleft()  # `out` itself unless control latency delays it
+        self.arm.servo_jp(sent.q)
+        self.arm.jaw.servo_jp(sent.jaw)
         self.clock.tick()
         t_next = self.clock.now()
         for o in self.observers:
-            o.on_tick(t_next, out)
+            o.on_tick(t_next, sent)
         return True
 
     def run(self) -> EpisodeEnd:

@@ -25,8 +25,10 @@ from estimation.pipeline import NeedlePipeline
 from experiments.assistant import AssistantScript, start_pose
 from experiments.calibration import Calibration
 from experiments.servo_metrics import ServoRecorder, servo_metrics
+from experiments.trial.compute import ComputeLatency, compute_record
 from experiments.trial.config import TrialConfig
 from experiments.trial.episode import Episode, EpisodeObserver
+from experiments.trial.gap_log import GapLog
 from experiments.trial.observers import CommandLog, EpisodeVideo, TrialTrace
 from experiments.trial.record import EstimationErrorAtPlan, PlanSummary, TrialRecord, VideoSummary
 from experiments.trial.scorer import EstimateError, GroundTruthScorer
@@ -89,17 +91,19 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
     scorer = GroundTruthScorer(gt, plans, world.params.jaw.length, cfg.scoring)
     trace = TrialTrace(gt, psm, cal.T_rc_ws)
     commands = CommandLog(world.period)
-    observers: list[EpisodeObserver] = [scorer, trace, commands]
+    gap_log = GapLog(world.arm)
+    observers: list[EpisodeObserver] = [scorer, trace, commands, gap_log]
     video = None
     if video_path is not None:
         video = EpisodeVideo(video_path, camera.rate, model, cal.rig.left, T_rc_ee, plans,
                              f"{controller.upper()} trial {index}")
         observers.append(video)
-    episode = Episode(world.arm, camera, world.clock, pipeline, task, assistant, cfg.time_budget_s, observers)
+    episode = Episode(world.arm, camera, world.clock, pipeline, task, assistant, cfg.time_budget_s, observers,
+                      ComputeLatency.from_config(cfg.compute, world.period))
     end = episode.run()
 
     video_info = video.close() if video is not None else None
-    score = scorer.finish()
+    score = scorer.finish(end.error)
     trace.last_frame = None if (last := camera.latest()) is None else last.left
     transitions = [(tr.t, tr.source.value, tr.target.value, tr.reason) for tr in task.transitions]
     t_end = world.time
@@ -109,6 +113,9 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
         trial=index,
         outcome=score.outcome,
         held=score.held,
+        suture_ready=score.suture.ready,
+        suture_ready_checks=score.suture.checks,
+        suture_ready_measures=score.suture.measures,
         final_state=task.state,
         task_completed=task.state is TaskState.DONE,
         true_needle_rise_ws_mm=None if score.true_rise_ws is None else (score.true_rise_ws * 1e3).tolist(),
@@ -141,6 +148,9 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
                                                            video_info.frames_over_limit),
         calibration=cal.report,
         shortcuts=shortcuts(cfg),
+        compute=compute_record(cfg.compute, world.period),
         error=end.error,
+        unplanned_contacts=gt.unplanned_contacts().to_json(),
+        gap=gap_log.report(),
     )
     return TrialResult(record, trace, score.estimate_errors)

@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from experiments.trial.suture import SutureReadyChecks, SutureReadyMeasures
 from experiments.trial.timeline import TransitionRow
 from servo.task import TaskState
 from sim_bridge.grasp_eval import GraspOutcome, HoldResult
@@ -50,8 +51,11 @@ class TrialRecord:
     """One trial's results (the fields of ``trials.jsonl``, in file order; docs/scoring.md)."""
 
     trial: int
-    outcome: GraspOutcome
+    outcome: GraspOutcome  # `error` if the loop raised (never a class of the world's state then)
     held: bool  # the hold monitor's verdict: released by the assistant, held by friction through the lift
+    suture_ready: bool  # every one of `suture_ready_checks` holds (docs/scoring.md#suture-ready)
+    suture_ready_checks: SutureReadyChecks
+    suture_ready_measures: SutureReadyMeasures  # what the checks were decided on, at the end of the lift
     final_state: TaskState
     task_completed: bool  # the task reached DONE (its own, vision-based, check passed)
     # The needle's TRUE motion in ws over VERIFY (the task's own check uses the estimate): 10 mm up along
@@ -73,7 +77,8 @@ class TrialRecord:
     assistant_released_at_s: float | None
     hold: HoldResult | None  # drift in [m] and [rad], as `sim_bridge.grasp_eval` measures it
     estimation_error_at_plan: EstimationErrorAtPlan | None
-    estimation_error_tracking: dict[str, Any]  # frames, frames_with_pose, position_mm and normal_deg stats
+    # frames, frames_with_pose, position_mm and normal_deg stats, frames_measured / _coasted / _lost
+    estimation_error_tracking: dict[str, Any]
     estimator_counters: dict[str, int]  # `estimation.state.TrackerCounters`
     state_durations_s: dict[str, float]
     transitions: list[TransitionRow]
@@ -83,7 +88,11 @@ class TrialRecord:
     video: VideoSummary | None
     calibration: dict[str, Any]  # `experiments.calibration.Calibration.report`
     shortcuts: list[str]  # ground-truth shortcuts the run took (none by default)
+    compute: dict[str, Any]  # compute latency on the sim clock: `experiments.trial.compute.compute_record`
     error: str | None  # an exception that ended the episode, with its traceback
+    gap: dict[str, Any] | None = None  # the reality gap's state (`experiments.trial.gap_log.GapLog.report`)
+    # Every contact but the grasp and the assistant's hold: `sim_bridge.contacts.ContactSummary.to_json`
+    unplanned_contacts: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object of ``trials.jsonl``: enums as their values, nested records as objects."""
@@ -104,7 +113,7 @@ RECORD_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(TrialR
 
 def base_record(key: tuple[int, str]) -> dict[str, Any]:
     """The identifying fields of a trial's record (for a trial that raised before making its own)."""
-    return {"trial": key[0], "controller": key[1], "held": False, "task_completed": False}
+    return {"trial": key[0], "controller": key[1], "held": False, "suture_ready": False, "task_completed": False}
 
 
 def record_key(record: dict[str, Any]) -> tuple[int, str]:

@@ -7,8 +7,11 @@ estimate, reads the truth from the world's `GroundTruth` handle, and never feeds
 - PREGRASP entered: the error of the estimate the grasp was planned on;
 - CLOSE entered: the tool-tip error, true tip vs the planned grasp on the TRUE needle, in ws;
 - VERIFY entered (the assistant has let go): where the jaws hold the wire, and the hold monitor starts;
-- VERIFY left: the hold's result and the needle's true rise over the lift;
-- the end: the outcome class (`sim_bridge.grasp_eval.classify`).
+- VERIFY left: the hold's result, the needle's true rise over the lift and where the jaws hold it at the
+  end of the lift; VERIFY -> RETURN means the task's own vision check passed;
+- the end (`finish`, told the episode's exception if one ended it): the outcome class
+  (`sim_bridge.grasp_eval.classify`, or `error` after an exception) and the suture-ready verdict
+  (`experiments.trial.suture`).
 """
 
 from __future__ import annotations
@@ -20,15 +23,24 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from estimation.state import NeedleEstimate
+from estimation.state import NeedleEstimate, TrackStatus
 from experiments.calibration import rotation_angle_deg
 from experiments.stats import stats
 from experiments.trial.config import ScoringConfig
 from experiments.trial.episode import EpisodeObserver
+from experiments.trial.suture import SutureReady, suture_ready
 from planner.frames import inverse
 from servo.grasp_adapter import GraspAdapter
 from servo.task import TaskState
-from sim_bridge.grasp_eval import GraspOutcome, GraspPlacement, HoldMonitor, HoldResult, classify, grasp_placement
+from sim_bridge.grasp_eval import (
+    GraspOutcome,
+    GraspPlacement,
+    HoldMonitor,
+    HoldResult,
+    classify,
+    grasp_placement,
+    planned_tip_side,
+)
 from sim_bridge.ground_truth import GroundTruth
 from sim_bridge.interfaces import StereoFrame
 
@@ -49,9 +61,11 @@ class EstimateError(NamedTuple):
 class Score:
     """The scorer's verdict on one trial; lengths in metres, as measured."""
 
-    outcome: GraspOutcome
+    outcome: GraspOutcome  # `ERROR` if the loop raised, else the class of the world's state
     held: bool
+    suture: SutureReady
     placement_at_close: GraspPlacement | None  # where the jaws held the wire as VERIFY began
+    placement_at_lift_end: GraspPlacement | None  # ... and as it ended (the lift and its hold)
     placement_at_end: GraspPlacement
     hold: HoldResult | None
     true_rise_ws: Array | None  # (3,) the needle's true motion over VERIFY [m]
@@ -60,10 +74,16 @@ class Score:
     estimate_errors: tuple[EstimateError, ...]
 
     def tracking(self) -> dict[str, Any]:
-        """The record's ``estimation_error_tracking`` block: frames, frames with a pose, error statistics."""
+        """The record's ``estimation_error_tracking`` block: frames, frames with a pose, frames by track
+        status (measured = a measurement accepted that frame, `TrackStatus.TRACKING`; coasted = predicted
+        only; lost), error statistics over the frames with a pose."""
         errs = [e for e in self.estimate_errors if not math.isnan(e.position_mm)]
+        by_status = {s.value: sum(e.status == s.value for e in self.estimate_errors) for s in TrackStatus}
         return {"frames": len(self.estimate_errors), "frames_with_pose": len(errs),
-                "position_mm": stats([e.position_mm for e in errs]), "normal_deg": stats([e.normal_deg for e in errs])}
+                "position_mm": stats([e.position_mm for e in errs]), "normal_deg": stats([e.normal_deg for e in errs]),
+                "frames_measured": by_status[TrackStatus.TRACKING.value],
+                "frames_coasted": by_status[TrackStatus.COASTING.value],
+                "frames_lost": by_status[TrackStatus.LOST.value]}
 
 
 class GroundTruthScorer(EpisodeObserver):
@@ -80,6 +100,10 @@ class GroundTruthScorer(EpisodeObserver):
         self.error_at_plan: tuple[float, float] | None = None
         self.tip_error_ws: Array | None = None
         self.placement_at_close: GraspPlacement | None = None
+        self.placement_at_lift_end: GraspPlacement | None = None
+        self.planned_fraction: float | None = None  # the s of the plan the jaws closed on
+        self.tip_side_planned: int | None = None
+        self.vision_check_passed = False  # the task went VERIFY -> RETURN: its own check saw the lift
         self.hold: HoldResult | None = None
         self.true_rise_ws: Array | None = None
 
@@ -105,7 +129,10 @@ class GroundTruthScorer(EpisodeObserver):
             self.error_at_plan = (float(np.linalg.norm(plans.T_rc_needle[:3, 3] - T_true[:3, 3]) * 1e3),
                                   rotation_angle_deg(plans.T_rc_needle[:3, :3].T @ T_true[:3, :3]))
         if target is TaskState.CLOSE and plans.last is not None:
-            T_goal_world = gt.T_world_needle() @ plans.last.T_needle_grasp
+            plan = plans.last
+            self.planned_fraction = plan.params.s
+            self.tip_side_planned = planned_tip_side(plan.T_needle_grasp, plans.geometry.phi(plan.params.s))
+            T_goal_world = gt.T_world_needle() @ plan.T_needle_grasp
             T = self._T_ws_world
             self.tip_error_ws = ((T @ np.append(gt.T_world_tip()[:3, 3], 1.0))[:3]
                                  - (T @ np.append(T_goal_world[:3, 3], 1.0))[:3])
@@ -116,6 +143,8 @@ class GroundTruthScorer(EpisodeObserver):
             self._needle_before_lift_ws = self._needle_ws()
         if source is TaskState.VERIFY:
             self.hold = self._monitor.result()
+            self.placement_at_lift_end = grasp_placement(gt, self._jaw_length)
+            self.vision_check_passed = target is TaskState.RETURN
             if self._needle_before_lift_ws is not None:
                 self.true_rise_ws = self._needle_ws() - self._needle_before_lift_ws
 
@@ -123,15 +152,22 @@ class GroundTruthScorer(EpisodeObserver):
         if state is TaskState.VERIFY:
             self._monitor.update()
 
-    def finish(self) -> Score:
-        """The verdict: a grasp is scored where the jaws closed (the paper's miss/fail distances are the
-        tip's at the attempt); a trial that never closed them is scored where it ended."""
+    def finish(self, error: str | None) -> Score:
+        """The verdict, `error` being the exception that ended the episode (`EpisodeEnd.error`) or None.
+
+        After an exception the outcome is `error`, never a class of the world's state (docs/scoring.md).
+        Otherwise a grasp is scored where the jaws closed (the paper's miss/fail distances are the tip's at
+        the attempt); a trial that never closed them is scored where it ended."""
         if self._lifting and self.hold is None:
             self.hold = self._monitor.result()
         held = bool(self.hold is not None and self.hold.held)
         at_end = grasp_placement(self._gt, self._jaw_length)
         placement = self.placement_at_close if self.placement_at_close is not None else at_end
         sc = self._scoring
-        outcome = classify(held, placement, sc.desired_fraction_from_tip, sc.fraction_tolerance)
-        return Score(outcome, held, self.placement_at_close, at_end, self.hold, self.true_rise_ws, self.tip_error_ws,
-                     self.error_at_plan, tuple(self.estimate_errors))
+        outcome = (GraspOutcome.ERROR if error is not None
+                   else classify(held, placement, sc.desired_fraction_from_tip, sc.fraction_tolerance))
+        suture = suture_ready(held, self.placement_at_lift_end, self.planned_fraction, self.tip_side_planned,
+                              self.vision_check_passed, error, sc.fraction_tolerance,
+                              sc.jaw_perpendicular_tolerance_deg)
+        return Score(outcome, held, suture, self.placement_at_close, self.placement_at_lift_end, at_end, self.hold,
+                     self.true_rise_ws, self.tip_error_ws, self.error_at_plan, tuple(self.estimate_errors))

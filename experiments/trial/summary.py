@@ -6,13 +6,17 @@ objects they are on disk (`TrialRecord.to_json`, or the runner's error records).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 
 from experiments.stats import stats
 from experiments.trial.config import TrialConfig
+from experiments.trial.suture import SutureReadyChecks
 from sim_bridge.grasp_eval import GraspOutcome
+
+_CHECKS = tuple(f.name for f in dataclasses.fields(SutureReadyChecks))
 
 # The per-trial servo metrics (`experiments.servo_metrics`) the summary aggregates over trials.
 SERVO_KEYS = ("tracking_rms_mm", "settle_time_s", "limit_violations", "clamps", "fallbacks",
@@ -48,8 +52,7 @@ def outcome_summary(records: list[dict[str, Any]], controller: str) -> dict[str,
         v = [abs(e[k]) for e in tips]
         per_axis[name] = {"mean": float(np.mean(v)) if v else None, "max": float(np.max(v)) if v else None}
     tt = [r["task_time_s"] for r in records if r.get("task_time_s") is not None]
-    frames = sum(r.get("estimation_error_tracking", {}).get("frames", 0) for r in records)
-    sim_time = sum(r.get("sim_time_s", 0.0) for r in records if r.get("estimation_error_tracking"))
+    n_ready = sum(r.get("suture_ready") is True for r in records)
     return {
         "n_trials": n,
         "n_success": counts["success"],
@@ -58,18 +61,41 @@ def outcome_summary(records: list[dict[str, Any]], controller: str) -> dict[str,
         "n_held_elsewhere": counts["held_elsewhere"],
         "n_no_grasp": counts["no_grasp"],
         "n_error": sum(r["outcome"] == "error" for r in records),
+        # Suture-ready (docs/scoring.md): every check held. A record without the field (a run from before
+        # the score, or one that raised outside the trial) is not suture-ready.
+        "n_suture_ready": n_ready,
+        "suture_ready_rate": n_ready / n if n else None,
+        # How many trials failed each check (a trial may fail several).
+        "suture_ready_failed": {name: sum(isinstance(r.get("suture_ready_checks"), dict)
+                                          and not r["suture_ready_checks"].get(name) for r in records)
+                                for name in _CHECKS},
         "n_task_completed": sum(bool(r.get("task_completed")) for r in records),
         # Held by ground truth, yet the task's own (vision) check did not confirm it: false alarms of VERIFY.
         "n_held_not_verified": sum(bool(r.get("held")) and not r.get("task_completed") for r in records),
         "success_rate": counts["success"] / n if n else None,
         "tip_error_mm": {**stats(tip_norm), "per_axis": per_axis},
         "task_time_s": {"mean": float(np.mean(tt)) if tt else None, "max": float(np.max(tt)) if tt else None},
-        # Estimates per second of sim time: the camera's rate minus dropped frames (the paper tracked at 8 fps).
-        "tracking_fps": frames / sim_time if sim_time > 0 else None,
+        **tracking_rates(records),
         "wall_time_s": {"mean": float(np.mean([r.get("wall_time_s", 0.0) for r in records])) if n else None},
         "controller": controller,
         "servo": servo_summary(records),
     }
+
+
+def tracking_rates(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Estimates per second of sim time over the trials (the paper tracked at 8 fps): ``tracking_fps``
+    counts frames with a MEASURED pose (a measurement accepted that frame), ``coasted_fps`` those the
+    filter only predicted, ``lost_fps`` those with no track, ``frame_fps`` every processed frame (the
+    camera's rate minus dropped frames). Records without the per-status counts (older runs) are left
+    out of all four; None when no record has them."""
+    blocks = [(r["estimation_error_tracking"], r.get("sim_time_s", 0.0)) for r in records
+              if isinstance(r.get("estimation_error_tracking"), dict)
+              and "frames_measured" in r["estimation_error_tracking"]]
+    sim_time = sum(t for _b, t in blocks)
+    keys = {"tracking_fps": "frames_measured", "coasted_fps": "frames_coasted", "lost_fps": "frames_lost",
+            "frame_fps": "frames"}
+    return {name: (sum(b.get(key, 0) for b, _t in blocks) / sim_time if sim_time > 0 else None)
+            for name, key in keys.items()}
 
 
 def controllers_of(cfg: TrialConfig) -> tuple[str, ...]:

@@ -14,6 +14,7 @@ import pytest
 from experiments.assistant import AssistantConfig, AssistantScript
 from experiments.trial.episode import Episode, EpisodeObserver
 from experiments.trial.record import RECORD_FIELDS, PlanSummary, TrialRecord, base_record, record_key
+from experiments.trial.suture import SutureReadyChecks, SutureReadyMeasures
 from servo.task import TaskOutput, TaskState, Transition
 from sim_bridge.grasp_eval import GraspOutcome, HoldResult
 from sim_bridge.interfaces import StereoFrame
@@ -243,18 +244,20 @@ def test_the_episode_can_reach_no_ground_truth() -> None:
     """The closed loop imports only the robot's interfaces, the estimator, the task and the assistant: the
     ground truth, the grasp scoring and the simulated world are out of its reach."""
     mods = _imports(REPO / "experiments" / "trial" / "episode.py")
-    assert mods <= {"__future__", "traceback", "collections.abc", "dataclasses", "estimation.pipeline",
-                    "estimation.state", "experiments.assistant", "servo.task", "sim_bridge.interfaces"}, mods
+    assert mods <= {"__future__", "traceback", "collections", "collections.abc", "dataclasses", "estimation.pipeline",
+                    "estimation.state", "experiments.assistant", "experiments.trial.compute", "servo.task",
+                    "sim_bridge.interfaces"}, mods
 
 
 # The keys of a trials.jsonl line, in order: what report, robustness, --resume and old runs read.
 FILE_FORMAT = (
-    "trial", "outcome", "held", "final_state", "task_completed", "true_needle_rise_ws_mm", "end_reason",
+    "trial", "outcome", "held", "suture_ready", "suture_ready_checks", "suture_ready_measures", "final_state",
+    "task_completed", "true_needle_rise_ws_mm", "end_reason",
     "verify_measure", "task_time_s", "sim_time_s", "wall_time_s", "controller", "tip_error_mm", "tip_error_ws_mm",
     "jaws_to_wire_mm_at_close", "jaws_to_wire_mm_at_end", "grasp_arc_fraction_from_tip", "grasp_jaw_plane_angle_deg",
     "grasp_depth_in_jaws_mm", "assistant_released_at_s", "hold", "estimation_error_at_plan",
     "estimation_error_tracking", "estimator_counters", "state_durations_s", "transitions", "plan", "servo",
-    "needle_start_offset_mm", "video", "calibration", "shortcuts", "error",
+    "needle_start_offset_mm", "video", "calibration", "shortcuts", "compute", "error", "gap", "unplanned_contacts",
 )
 
 
@@ -263,12 +266,18 @@ def test_the_record_serialises_to_the_file_format() -> None:
     values: dict[str, Any] = {name: None for name in FILE_FORMAT}
     values.update(trial=3, outcome=GraspOutcome.HELD_ELSEWHERE, held=True, final_state=TaskState.DONE,
                   hold=HoldResult(True, 1e-5, 2e-4, 3, 4), plan=PlanSummary("nlp", "optimal", 0.66, 88.0, 0.05),
-                  transitions=[(0.0, "home", "follow", "started")], controller="mpc")
+                  transitions=[(0.0, "home", "follow", "started")], controller="mpc", suture_ready=False,
+                  suture_ready_checks=SutureReadyChecks(True, False, True, True, True, True),
+                  suture_ready_measures=SutureReadyMeasures(0.66, 0.52, -0.14, 85.0, 5.0, -1, -1))
     doc = json.loads(json.dumps(TrialRecord(**values).to_json()))
     assert list(doc) == list(FILE_FORMAT)
     assert (doc["outcome"], doc["final_state"]) == ("held_elsewhere", "done")
     assert doc["hold"] == {"held": True, "drift_max": 1e-5, "rotation_drift_max": 2e-4,
                            "contacts_a": 3, "contacts_b": 4}
     assert doc["plan"]["s"] == 0.66
+    assert doc["suture_ready"] is False
+    assert doc["suture_ready_checks"]["at_planned_fraction"] is False
+    assert doc["suture_ready_measures"]["jaw_off_perpendicular_deg"] == 5.0
+    assert base_record((3, "mpc"))["suture_ready"] is False  # a trial that raised outside the loop is not ready
     assert doc["transitions"] == [[0.0, "home", "follow", "started"]]
     assert record_key(doc) == (3, "mpc") == record_key(base_record((3, "mpc")))

@@ -181,3 +181,37 @@ def test_a_run_without_trials_shows_its_calibration_figures_beside_the_papers(tm
     assert table_row(report, "T_rc_ws error [mm]")[2] == "n/a"
     assert table_row(report, "plane scan D_mean [mm]")[2] == "1.25"
     assert table_row(report, "stereo_rms_px")[1] == "0.0912"
+
+
+def test_success_and_suture_ready_side_by_side_the_paper_has_no_suture_ready_number(tmp_path: Path,
+                                                                                     paper: dict[str, Any]) -> None:
+    checks = ("held_through_lift", "at_planned_fraction", "jaw_perpendicular", "tip_on_planned_side",
+              "vision_check_passed", "no_exception")
+    records = synthetic_records(4, "mpc", seed=7)
+    for r, ready, off in zip(records, (True, False, False, True), (2.0, 61.5, 4.0, 9.0), strict=True):
+        r.update(outcome="success", error=None, suture_ready=ready,
+                 suture_ready_checks={c: ready or c != "jaw_perpendicular" for c in checks},
+                 suture_ready_measures={"jaw_off_perpendicular_deg": off})
+    records[2].update(outcome="error", error="RuntimeError: injected")
+    summary = {**summarise(records, "mpc"), "n_success": 3, "n_error": 1, "n_suture_ready": 2,
+               "suture_ready_failed": {c: (2 if c == "jaw_perpendicular" else 0) for c in checks},
+               "tracking_fps": 20.0, "coasted_fps": 3.5, "lost_fps": 0.25}
+    report = write_report(tmp_path, summary, records, {"job": "pickup_trial", "seed": 0}, paper,
+                          ENVIRONMENT).read_text()
+    lines = report.splitlines()
+    labels = [line.split("|")[1].strip() for line in lines if line.startswith("| ")]
+    assert labels.index("suture-ready / trials") == labels.index("success / trials") + 1
+    assert table_row(report, "success / trials")[2] == "3 / 4 (75.0 %)"
+    assert table_row(report, "suture-ready / trials")[1:3] == ["—", "2 / 4 (50.0 %)"]
+    assert table_row(report, "error / trials")[1:3] == ["—", "1 / 4 (25.0 %)"]
+    assert table_row(report, "suture-ready rate, 95 % interval")[1] == "—"
+    assert table_row(report, "tracking rate [fps]")[2] == "20"
+    assert table_row(report, "coasted / lost frames [fps]")[1:3] == ["—", "3.5 / 0.25"]
+    assert table_row(report, "jaw_perpendicular")[1] == "2 / 4 (50.0 %)"
+    # Each trial's row says whether it is suture-ready and how far the jaws were from perpendicular.
+    assert table_row(report, "1")[2:4] == ["no", "61.5"]
+    assert table_row(report, "0")[2:4] == ["yes", "2"]
+    # A success that is not suture-ready is listed among the failures, with the check it failed.
+    assert any(line.startswith("- trial 1: success") and "not suture-ready: jaw_perpendicular" in line
+               for line in lines)
+    assert not any(line.startswith("- trial 0:") for line in lines)

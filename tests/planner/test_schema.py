@@ -13,6 +13,7 @@ from pydantic import Field
 
 from planner.errors import ConfigError
 from planner.schema import (
+    MAX_BASE_DEPTH,
     Bool,
     Float,
     Int,
@@ -123,6 +124,6 @@ def test_base_inheritance(tmp_path: Path) -> None:
         read_yaml_with_base(tmp_path / "new.yaml")
     assert info.value.key_path == "a.z"
     (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
-    with pytest.raises(ConfigError, match="a chain of at most 4 base configs"):
+    with pytest.raises(ConfigError, match=f"a chain of at most {MAX_BASE_DEPTH} base configs"):
         read_yaml_with_base(tmp_path / "loop.yaml")
     assert deep_merge({"a": {"b": 1}}, {"a": 2}) == {"a": 2}

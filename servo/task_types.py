@@ -1,0 +1,88 @@
+"""The pick-up task's value types: its states, its config, what it streams, its transitions, and the
+shape of the grasp planner it calls (split from `servo.task`, the state machine itself).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+
+from planner.schema import Float, config_dataclass
+from servo.pbvs import FOLLOW_OFFSET_WS
+
+
+class TaskState(StrEnum):
+    HOME = "home"
+    FOLLOW = "follow"
+    PLAN = "plan"
+    PREGRASP = "pregrasp"
+    GRASP = "grasp"
+    CLOSE = "close"
+    VERIFY = "verify"
+    RETURN = "return"
+    DONE = "done"
+    FAILED = "failed"
+
+
+TERMINAL = (TaskState.DONE, TaskState.FAILED)
+
+
+@config_dataclass
+class TaskConfig:
+    follow_offset_ws: tuple[Float, Float, Float] = FOLLOW_OFFSET_WS  # [m] the paper's 2.5 cm along ws z
+    follow_point_needle: tuple[Float, Float, Float] = (0.0, 0.0, 0.0)  # [m] point followed, in the needle frame
+    still_hold_s: Float = Field(0.5, ge=0.0, le=60.0)  # still flag must hold
+    # An estimate older than this is stale: 3 frames at the paper's 25 Hz stream.
+    max_estimate_age_s: Float = Field(0.12, ge=0.0, le=10.0)
+    jaw_open_rad: Float = Field(1.047, ge=-0.698, le=1.396)  # 60 deg
+    jaw_closed_rad: Float = Field(-0.349, ge=-0.698, le=1.396)  # dVRK grips at -20 deg
+    jaw_settle_s: Float = Field(0.3, ge=0.0, le=10.0)
+    lift_m: Float = Field(0.010, ge=0.0, le=0.05)  # the paper's 10 mm check lift
+    lift_hold_s: Float = Field(1.0, ge=0.0, le=60.0)
+    # The lift takes at least this long [s] (10 mm at <= ~7 mm/s mean): with a marker under the jaws the
+    # tracker follows two markers, and the dVRK-limited lift (~0.3 s, ~40 mm/s peak, ~1.6 mm per 25 Hz
+    # frame) outran its association in the reality-gap runs (the estimate coasted, then was lost).
+    lift_min_duration_s: Float = Field(1.5, ge=0.0, le=60.0)
+    # The needle must rise with the tool within this [m]: half the 10 mm lift, the midpoint between a held
+    # needle (rises 10 mm: off by 0) and a dropped or left one (rises <= 0: off by >= 10 mm). 3 mm (3x the
+    # still estimate's depth noise) failed held grasps in the reality-gap runs: the pose fit changes when the
+    # jaws and the lift change which parts of the markers are seen (estimates off by 3-8 mm before vs after).
+    verify_tolerance_m: Float = Field(0.005, ge=1e-4, le=0.05)
+    replan_wait_s: Float = Field(0.5, ge=0.0, le=60.0)  # after an unreachable plan
+    follow_timeout_s: Float = Field(120.0, ge=0.1, le=3600.0)
+    motion_timeout_s: Float = Field(20.0, ge=0.1, le=3600.0)  # each trajectory state
+
+
+class GraspPlanLike(Protocol):
+    q: NDArray[np.float64]  # joint vector at the grasp [rad, m]
+    q_pregrasp: NDArray[np.float64]  # joint vector at the pre-grasp
+
+
+class GraspPlannerLike(Protocol):
+    def plan(self, T_rc_needle: NDArray[np.float64], q_current: NDArray[np.float64]) -> GraspPlanLike:
+        """A grasp for the needle at ``T_rc_needle``; raises `planner.errors.Unreachable` if none."""
+        ...
+
+
+@dataclass(frozen=True)
+class Transition:
+    t: float
+    source: TaskState
+    target: TaskState
+    reason: str
+
+
+@dataclass(frozen=True)
+class TaskOutput:
+    """What to stream this tick: joint setpoint `q` (6,) [rad, m] and jaw angle [rad]."""
+
+    t: float
+    state: TaskState
+    q: NDArray[np.float64]
+    jaw: float
+    mode: str  # 'servo' (controller), 'trajectory' (Ruckig), 'hold' (braking/holding), 'idle'
