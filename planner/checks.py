@@ -53,3 +53,10 @@ def as_transform(T: ArrayLike, name: str) -> NDArray[np.float64]:
             f"tolerance {ROTATION_TOLERANCE:g})"
         )
     return M
+
+
+def readonly_array(x: ArrayLike) -> NDArray[np.float64]:
+    """A float64 copy of `x` that cannot be written: the arrays frozen value objects hand out."""
+    a = np.array(x, dtype=np.float64)
+    a.setflags(write=False)
+    return a

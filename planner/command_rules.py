@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from planner.checks import readonly_array
 from planner.errors import InvalidInput
 from planner.kinematics import PSM
 from planner.mdh import link_entries
@@ -43,11 +44,6 @@ _CONE_MARGIN = 1e-12
 _WORKSPACE_MARGIN_M = 1e-9
 _AXES = "xyz"
 
-
-def _frozen(x: ArrayLike) -> NDArray[np.float64]:
-    a = np.array(x, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -129,12 +125,12 @@ class CommandLimits:
             a.append(jaw.max_acceleration)
         motion = velocity_scale is not None
         return cls(
-            names=tuple(names), lower=_frozen(lower), upper=_frozen(upper), n_arm=psm.n_joints,
+            names=tuple(names), lower=readonly_array(lower), upper=readonly_array(upper), n_arm=psm.n_joints,
             insertion_index=psm.insertion_index, min_insertion=psm.params.safety.min_insertion,
-            max_velocity=_frozen(np.array(v) * velocity_scale) if motion else None,
-            max_acceleration=_frozen(a) if motion else None, cone_half_angle_rad=cone_half_angle_rad,
-            workspace_lower_rc=None if workspace_lower_rc is None else _frozen(workspace_lower_rc),
-            workspace_upper_rc=None if workspace_upper_rc is None else _frozen(workspace_upper_rc))
+            max_velocity=readonly_array(np.array(v) * velocity_scale) if motion else None,
+            max_acceleration=readonly_array(a) if motion else None, cone_half_angle_rad=cone_half_angle_rad,
+            workspace_lower_rc=None if workspace_lower_rc is None else readonly_array(workspace_lower_rc),
+            workspace_upper_rc=None if workspace_upper_rc is None else readonly_array(workspace_upper_rc))
 
 
 def shaft_cos(q: NDArray[np.float64]) -> float:
@@ -157,8 +153,8 @@ class CommandRules:
         lo = np.array(limits.lower)
         k = limits.insertion_index
         lo[k] = max(lo[k], limits.min_insertion)  # the same expression as PSM.cartesian_lower
-        self.lower = _frozen(lo)  # every DoF's range with the insertion rule
-        self.upper = _frozen(limits.upper)
+        self.lower = readonly_array(lo)  # every DoF's range with the insertion rule
+        self.upper = readonly_array(limits.upper)
         self.cos_cone = None if limits.cone_half_angle_rad is None else math.cos(limits.cone_half_angle_rad)
         self._ws = limits.workspace_lower_rc is not None
         self.ws_lower = limits.workspace_lower_rc

@@ -13,17 +13,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.checks import as_vector
+from planner.checks import as_vector, readonly_array
 from planner.errors import JointLimitError, RCMLimitError
 from planner.mdh import link_entries
 from planner.pinocchio_model import PinocchioPSM
 from planner.psm_params import DEFAULT_PSM_CONFIG, JointType, PSMParams, load_psm_params
-
-
-def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 class PSM:
@@ -33,11 +27,11 @@ class PSM:
         self.params = params
         self.n_joints = params.n_joints
         self.joint_names: tuple[str, ...] = tuple(j.name for j in params.joints)
-        self.lower = _readonly([j.lower for j in params.joints])
-        self.upper = _readonly([j.upper for j in params.joints])
-        self.max_velocity = _readonly([j.max_velocity for j in params.joints])
-        self.max_acceleration = _readonly([j.max_acceleration for j in params.joints])
-        self.max_jerk = _readonly([j.max_jerk for j in params.joints])
+        self.lower = readonly_array([j.lower for j in params.joints])
+        self.upper = readonly_array([j.upper for j in params.joints])
+        self.max_velocity = readonly_array([j.max_velocity for j in params.joints])
+        self.max_acceleration = readonly_array([j.max_acceleration for j in params.joints])
+        self.max_jerk = readonly_array([j.max_jerk for j in params.joints])
         self.q_home = params.q_home
         self.R_6_tip = params.R_6_tip
         self._prismatic = np.array([j.type is JointType.PRISMATIC for j in params.joints])
@@ -45,7 +39,7 @@ class PSM:
         # Range allowed for any Cartesian (IK) target: the joint limits tightened by the RCM rule.
         lower = self.lower.copy()
         lower[self.insertion_index] = max(lower[self.insertion_index], params.safety.min_insertion)
-        self.cartesian_lower = _readonly(lower)
+        self.cartesian_lower = readonly_array(lower)
         self._pinocchio: PinocchioPSM | None = None
         self._lower_list: list[float] = self.lower.tolist()
         self._upper_list: list[float] = self.upper.tolist()

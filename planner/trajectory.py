@@ -23,18 +23,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 
-from planner.checks import as_vector
+from planner.checks import as_vector, readonly_array
 from planner.command_rules import CommandRules
 from planner.errors import InvalidInput, JointLimitError, PathOutsideLimits, TrajectoryError
 from planner.kinematics import PSM
 
 JAW_NAME = "jaw"
 
-
-def _frozen(x: ArrayLike) -> NDArray[np.float64]:
-    a = np.array(x, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -63,7 +58,7 @@ class MotionLimits:
                 for j, lo in zip(psm.params.joints, psm.cartesian_lower.tolist(), strict=True)]
         rows += extra if include_jaw else []
         cols = list(zip(*rows, strict=True))
-        return cls(tuple(cols[0]), *(_frozen(c) for c in cols[1:]))
+        return cls(tuple(cols[0]), *(readonly_array(c) for c in cols[1:]))
 
 
 @dataclass(frozen=True)
@@ -94,8 +89,8 @@ class JointTrajectory:
         self._segments = segments
         self.limits = limits
         durations = np.array([s.duration for s in segments])
-        self.segment_start_times = _frozen(np.concatenate(([0.0], np.cumsum(durations)[:-1])))
-        self.segment_durations = _frozen(durations)
+        self.segment_start_times = readonly_array(np.concatenate(([0.0], np.cumsum(durations)[:-1])))
+        self.segment_durations = readonly_array(durations)
         self.duration = float(durations.sum())
 
     @property

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.checks import as_transform, as_vector
+from planner.checks import as_transform, as_vector, readonly_array
 from planner.errors import InvalidInput, Unreachable
 from planner.frames import so3_log
 from planner.grasp.config import DEFAULT_GRASP_CONFIG, CostWeights, GraspPlannerConfig, NeedleEnd, load_grasp_config
@@ -155,11 +155,6 @@ class _Candidate:
     costs: GraspCosts
     status: str
 
-
-def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 class GraspPlanner:
@@ -375,8 +370,9 @@ class GraspPlanner:
               evaluations: int, nlp_status: str, reason: str | None, t0: float) -> GraspPlan:
         T_pre = T_rc_pregrasp(c.T_rc, self.config.pregrasp_backoff)
         return GraspPlan(
-            status=status, solver=solver, q=_readonly(c.q), q_pregrasp=_readonly(c.q_pre),
-            T_rc_grasp=_readonly(c.T_rc), T_rc_pregrasp=_readonly(T_pre), T_needle_grasp=_readonly(c.T_needle),
+            status=status, solver=solver, q=readonly_array(c.q), q_pregrasp=readonly_array(c.q_pre),
+            T_rc_grasp=readonly_array(c.T_rc), T_rc_pregrasp=readonly_array(T_pre),
+            T_needle_grasp=readonly_array(c.T_needle),
             params=c.params, costs=c.costs, iterations=iterations, nlp_starts=starts,
             grid_evaluations=evaluations, nlp_status=nlp_status, fallback_reason=reason,
             solve_time=time.perf_counter() - t0,
