@@ -23,7 +23,7 @@ from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
 from estimation.pipeline import NeedlePipeline
 from experiments.assistant import AssistantScript, start_pose
-from experiments.calibration import Calibration
+from experiments.calibration import Calibration, rotation_angle_deg, touch_registration
 from experiments.servo_metrics import ServoRecorder, servo_metrics
 from experiments.trial.compute import ComputeLatency, compute_record
 from experiments.trial.config import TrialConfig
@@ -64,6 +64,22 @@ class TrialResult:
     estimate_errors: tuple[EstimateError, ...]
 
 
+def _register_episode(world: SimWorld, cal: Calibration, cfg: TrialConfig, episode_seed: int) -> Calibration:
+    """`cal` with `T_rc_ws` touched again in this episode, where the gap draws hidden joint offsets per
+    episode (`reality_gap.random_offsets`, the SRC preset): on a robot those offsets stay put for a session,
+    and a session starts with the touch registration, so each episode here is its own session. Any other
+    gap is the same in every episode, and the run's one registration holds. Leaves the world reset."""
+    if cfg.calibration.registration != "touch" or not any(world.cfg.reality_gap.random_offsets):
+        return cal
+    T_rc_ws, reg = touch_registration(world, cfg.calibration, cfg.seed)
+    world.reset(episode_seed=episode_seed)  # the registration's own reset draws no episode
+    T_true = world.ground_truth.T_rc_ws()
+    report = {**cal.report, **reg, "T_rc_ws_source": "touch registration in this episode (per-episode gap)",
+              "T_rc_ws_position_error_mm": float(np.linalg.norm(T_rc_ws[:3, 3] - T_true[:3, 3]) * 1e3),
+              "T_rc_ws_rotation_error_deg": rotation_angle_deg(T_rc_ws[:3, :3].T @ T_true[:3, :3])}
+    return dataclasses.replace(cal, T_rc_ws=T_rc_ws, report=report)
+
+
 def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
               video_path: Path | None = None) -> TrialResult:
     """Trial `index` of `cfg` with `controller` ("mpc" or "dls") from a reset world.
@@ -73,7 +89,9 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
     """
     wall0 = time.perf_counter()
     world, cal, model = setup.world, setup.calibration, setup.model
-    world.reset(episode_seed=cfg.seed * 100_003 + index)
+    episode_seed = cfg.seed * 100_003 + index
+    world.reset(episode_seed=episode_seed)
+    cal = _register_episode(world, cal, cfg, episode_seed)
     gt = world.ground_truth
     psm = PSM(world.params)
     T_rc_ee = cal.T_rc_ws @ cal.T_ws_ee

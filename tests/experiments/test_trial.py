@@ -215,3 +215,18 @@ def test_parallel_run_is_reproducible_and_resumes(tmp_path: Path) -> None:
     assert again[0] == first[0]  # a kept trial is not rewritten
     assert main(["report", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "summary.json").read_text())["n_trials"] == 2
+
+
+def test_a_per_episode_registration_only_where_the_gap_draws_per_episode() -> None:
+    """The run's one touch registration holds unless the gap draws hidden offsets per episode (SRC)."""
+    from types import SimpleNamespace
+
+    from experiments.trial.pickup import _register_episode
+
+    cal = SimpleNamespace(T_rc_ws=np.eye(4))
+    fixed_gap = SimpleNamespace(cfg=SimpleNamespace(reality_gap=SimpleNamespace(random_offsets=(0.0, 0.0, 0.0))))
+    cfg = build(TrialConfig, read_yaml(TRIAL))
+    assert _register_episode(fixed_gap, cal, cfg, 7) is cal  # type: ignore[arg-type]
+    src_gap = SimpleNamespace(cfg=SimpleNamespace(reality_gap=SimpleNamespace(random_offsets=(0.08, 0.08, 0.005))))
+    shortcut = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, registration="ground_truth"))
+    assert _register_episode(src_gap, cal, shortcut, 7) is cal  # type: ignore[arg-type]
