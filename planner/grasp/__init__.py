@@ -17,6 +17,7 @@ Module map (one concept each):
 from planner.grasp.config import GraspPlannerConfig, load_grasp_config
 from planner.grasp.demos import Demonstration, read_demonstrations
 from planner.grasp.errors import DemonstrationError, GraspUnreachable
+from planner.grasp.fallback import GraspQuery
 from planner.grasp.params import GraspParams, NeedleGeometry, T_rc_grasp, T_rc_pregrasp
 from planner.grasp.plan import GraspCosts, GraspPlan, GraspPlanner, PlanSolver, PlanStatus
 from planner.grasp.prior import GraspPrior, fit_prior
@@ -30,6 +31,7 @@ __all__ = [
     "GraspPlanner",
     "GraspPlannerConfig",
     "GraspPrior",
+    "GraspQuery",
     "GraspUnreachable",
     "NeedleGeometry",
     "PlanSolver",

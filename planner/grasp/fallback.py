@@ -218,18 +218,30 @@ class CandidateSet:
         return int(np.argmin(self.total))
 
 
-def evaluate_candidates(
-    problem: GraspProblem, ik: GraspIK, T_rc_needle: NDArray[np.float64], needle: NeedleGeometry,
-    q_current: NDArray[np.float64], prior: GraspPrior, weights: CostWeights,
-    theta: ArrayLike, flip: ArrayLike, method: IKMethod = IKMethod.ANALYTIC, *, pregrasp: bool = True,
-    explain: bool = True,
-) -> CandidateSet:
-    """Solve and cost candidate grasps (`theta` (N, 4), `flip` (N,)); IK is seeded by `q_current`.
+@dataclass(frozen=True)
+class GraspQuery:
+    """What every candidate of one plan shares: the compiled problem and its IK, the needle (pose in /rc
+    and geometry), the joints IK is seeded from, and the prior and weights the candidates are costed by."""
+
+    problem: GraspProblem
+    ik: GraspIK
+    T_rc_needle: NDArray[np.float64]
+    needle: NeedleGeometry
+    q_current: NDArray[np.float64]  # [rad, m]
+    prior: GraspPrior
+    weights: CostWeights
+
+
+def evaluate_candidates(query: GraspQuery, theta: ArrayLike, flip: ArrayLike, method: IKMethod = IKMethod.ANALYTIC,
+                        *, pregrasp: bool = True, explain: bool = True) -> CandidateSet:
+    """Solve and cost candidate grasps (`theta` (N, 4), `flip` (N,)); IK is seeded by `query.q_current`.
 
     With ``pregrasp=False`` the pre-grasp is not required (its row of `q_pregrasp` is then the IK of the
     pre-grasp if it has one, else a copy of `q`: a warm start); with ``explain=False`` the tally of
     blocking limits is skipped (faster: for seeds).
     """
+    problem, ik, T_rc_needle, needle = query.problem, query.ik, query.T_rc_needle, query.needle
+    q_current, prior, weights = query.q_current, query.prior, query.weights
     th = np.atleast_2d(np.asarray(theta, dtype=np.float64))
     fl = np.asarray(flip, dtype=bool).reshape(-1)
     n = th.shape[0]
@@ -277,19 +289,16 @@ class FallbackResult:
     dls_tried: int
 
 
-def fallback_plan(
-    problem: GraspProblem, ik: GraspIK, T_rc_needle: NDArray[np.float64], needle: NeedleGeometry,
-    q_current: NDArray[np.float64], prior: GraspPrior, weights: CostWeights, spec: GridSpec,
-    s_range: tuple[float, float], bounds: GraspBounds, dls_candidates: int,
-) -> FallbackResult:
+def fallback_plan(query: GraspQuery, spec: GridSpec, s_range: tuple[float, float], bounds: GraspBounds,
+                  dls_candidates: int) -> FallbackResult:
     """The best feasible grasp on the `spec` grid: analytic IK first (skipped if the tool has no closed
     form), then DLS IK on the `dls_candidates` most likely grasps under the prior. Raises
     `GraspUnreachable` (naming the most common blocking limit) if none is feasible."""
+    prior = query.prior
     grid = grid_points(spec, s_range, prior, bounds)
     cands: CandidateSet | None = None
-    if ik.analytic_available:
-        cands = evaluate_candidates(problem, ik, T_rc_needle, needle, q_current, prior, weights, grid.theta,
-                                    grid.flip, IKMethod.ANALYTIC)
+    if query.ik.analytic_available:
+        cands = evaluate_candidates(query, grid.theta, grid.flip, IKMethod.ANALYTIC)
         best = cands.best()
         if best is not None:
             return FallbackResult(cands, best, grid, 0)
@@ -300,8 +309,7 @@ def fallback_plan(
     nll = nll + np.where(grid.flip, prior.log_normalizer(True), prior.log_normalizer(False))
     order = np.argsort(nll, kind="stable")
     top = order[:dls_candidates]
-    dls = evaluate_candidates(problem, ik, T_rc_needle, needle, q_current, prior, weights, grid.theta[top],
-                              grid.flip[top], IKMethod.DLS)
+    dls = evaluate_candidates(query, grid.theta[top], grid.flip[top], IKMethod.DLS)
     best = dls.best()
     if best is not None:
         return FallbackResult(dls, best, grid, int(top.size))

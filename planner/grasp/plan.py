@@ -36,7 +36,7 @@ from planner.checks import as_transform, as_vector, readonly_array
 from planner.errors import InvalidInput, Unreachable
 from planner.frames import so3_log
 from planner.grasp.config import DEFAULT_GRASP_CONFIG, CostWeights, GraspPlannerConfig, NeedleEnd, load_grasp_config
-from planner.grasp.fallback import GraspIK, IKMethod, evaluate_candidates, fallback_plan, grid_points
+from planner.grasp.fallback import GraspIK, GraspQuery, IKMethod, evaluate_candidates, fallback_plan, grid_points
 from planner.grasp.nlp import GraspNLP, NLPSolution
 from planner.grasp.params import GraspParams, NeedleGeometry, T_needle_tip, T_rc_pregrasp, wrap_angle
 from planner.grasp.prior import GraspPrior, fit_prior
@@ -198,6 +198,10 @@ class GraspPlanner:
 
     # ------------------------------------------------------------------------------------- geometry
 
+    def _query(self, T_rc_needle: NDArray[np.float64], needle: NeedleGeometry,
+               q_current: NDArray[np.float64]) -> GraspQuery:
+        return GraspQuery(self.problem, self.ik, T_rc_needle, needle, q_current, self.prior, self.config.weights)
+
     def s_range(self, needle: NeedleGeometry) -> tuple[float, float]:
         """The graspable arc fractions: clear of the keep-out arcs by half a jaw width."""
         c = self.config
@@ -258,8 +262,8 @@ class GraspPlanner:
         c = self.config
         grid = grid_points(c.seed_grid, self.s_range(needle), self.prior, c.bounds, flips=(flip,),
                            s_span_stds=c.seed_s_span_stds)
-        cands = evaluate_candidates(self.problem, self.ik, T_rc_needle, needle, q_current, self.prior, c.weights,
-                                    grid.theta, grid.flip, IKMethod.ANALYTIC, pregrasp=False, explain=False)
+        cands = evaluate_candidates(self._query(T_rc_needle, needle, q_current), grid.theta, grid.flip,
+                                    IKMethod.ANALYTIC, pregrasp=False, explain=False)
         evaluations = 1 + cands.n
         chosen: list[int] = []
         for k in np.argsort(cands.total, kind="stable"):
@@ -354,8 +358,8 @@ class GraspPlanner:
                               best.status, None, t0)
 
         c = self.config
-        fb = fallback_plan(self.problem, self.ik, T, needle, qc, self.prior, c.weights, c.fallback_grid,
-                           self.s_range(needle), c.bounds, c.dls_candidates)
+        fb = fallback_plan(self._query(T, needle, qc), c.fallback_grid, self.s_range(needle), c.bounds,
+                           c.dls_candidates)
         cs, k = fb.candidates, fb.index
         params = GraspParams.from_vector(cs.theta[k], bool(cs.flip[k]))
         params = GraspParams(params.s, wrap_angle(params.roll), params.tilt, params.depth, params.flip)

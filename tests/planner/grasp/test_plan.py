@@ -13,7 +13,7 @@ from planner.errors import InvalidInput, Unreachable
 from planner.frames import inverse, so3_log
 from planner.grasp.config import GraspPlannerConfig, GridSpec
 from planner.grasp.errors import GraspUnreachable
-from planner.grasp.fallback import evaluate_candidates, grid_points
+from planner.grasp.fallback import GraspQuery, evaluate_candidates, grid_points
 from planner.grasp.params import NeedleGeometry
 from planner.grasp.plan import GraspPlan, GraspPlanner, PlanSolver, PlanStatus
 from planner.grasp.scenarios import NeedleScenario, random_reachable_needle
@@ -77,8 +77,9 @@ def grid_best_and_resolution(planner: GraspPlanner, s: NeedleScenario, spec: Gri
     from the best grid point to a feasible neighbour one step away along any parameter."""
     c = planner.config
     grid = grid_points(spec, planner.s_range(NEEDLE), planner.prior, c.bounds)
-    cands = evaluate_candidates(planner.problem, planner.ik, s.T_rc_needle, NEEDLE, planner.psm.q_home,
-                                planner.prior, c.weights, grid.theta, grid.flip, explain=False)
+    query = GraspQuery(planner.problem, planner.ik, s.T_rc_needle, NEEDLE, planner.psm.q_home, planner.prior,
+                       c.weights)
+    cands = evaluate_candidates(query, grid.theta, grid.flip, explain=False)
     best = cands.best()
     assert best is not None, "the scenario's true grasp is feasible, so some grid point should be"
     total = cands.total.reshape(grid.shape)
@@ -137,8 +138,9 @@ def test_fallback_grid_when_the_nlp_fails(planner: GraspPlanner) -> None:
     assert plan.grid_evaluations >= c.fallback_grid.size
     assert_plan_is_feasible(crippled, plan, s.T_rc_needle, crippled.psm.q_home)
     grid = grid_points(c.fallback_grid, planner.s_range(NEEDLE), planner.prior, c.bounds)
-    cands = evaluate_candidates(planner.problem, planner.ik, s.T_rc_needle, NEEDLE, planner.psm.q_home,
-                                planner.prior, c.weights, grid.theta, grid.flip)
+    query = GraspQuery(planner.problem, planner.ik, s.T_rc_needle, NEEDLE, planner.psm.q_home, planner.prior,
+                       c.weights)
+    cands = evaluate_candidates(query, grid.theta, grid.flip)
     assert plan.costs.total == pytest.approx(float(np.min(cands.total)), abs=1e-9)
     # ... and the NLP, when it may run, does at least as well.
     assert planner.plan(s.T_rc_needle, NEEDLE).costs.total <= plan.costs.total + 1e-9
