@@ -12,7 +12,8 @@ Factors (each a named, typed change of the simulator or of the calibration the p
 - ``latency_s``: capture-to-delivery delay of every frame [s];
 - ``marker_occlusion_probability``: per marker and frame, the chance that something starts hiding it from
   both cameras for the base's ``marker_occlusion_frames`` frames [-];
-- ``kinematic_error_scale``: the base's reality gap (joint offsets, insertion scale error) times this [-];
+- ``kinematic_error_scale``: the base's reality gap times this [-]: joint offsets, insertion scale error and,
+  under a preset, its backlash, stop-short, grip deflection, sag and per-episode offsets;
 - ``calibration_error_mm``: ``T_rc_ws`` displaced by this much along a seeded random direction [mm] (an
   error of the touch registration, on top of what it really made).
 """
@@ -51,6 +52,7 @@ class RobustnessConfig:
     seed: Int = Field(0, ge=0, le=2**31 - 1)
     trials: Int = Field(4, ge=1, le=10_000)  # per sweep point
     base: Str = "approach_grasp_40.yaml"  # the pick-up trial config every point starts from
+    sim_config: Str | None = None  # replaces the base's sim_config (a gap preset, docs/reality-gap.md)
     video_trials: Int = Field(0, ge=0, le=10_000)
     sweeps: dict[str, tuple[Float, ...]] = Field(default_factory=dict)
 
@@ -85,10 +87,17 @@ def _faults(sim: SimConfig, **changes: float) -> SimConfig:
 
 
 def _kinematic_scale(sim: SimConfig, scale: float) -> SimConfig:
+    """Every part of the base's gap times `scale`: the rigid map and, for a preset, the non-rigid parts."""
     gap = sim.reality_gap
+
+    def times(values: tuple[float, ...]) -> tuple[float, ...]:
+        return tuple(scale * v for v in values)
+
     return dataclasses.replace(sim, reality_gap=dataclasses.replace(
-        gap, joint_offsets=tuple(scale * o for o in gap.joint_offsets),
-        insertion_scale=1.0 + scale * (gap.insertion_scale - 1.0)))
+        gap, joint_offsets=times(gap.joint_offsets), insertion_scale=1.0 + scale * (gap.insertion_scale - 1.0),
+        backlash=times(gap.backlash), servo_stop_short=times(gap.servo_stop_short),
+        grip_deflection=times(gap.grip_deflection), shaft_sag_m=scale * gap.shaft_sag_m,
+        random_offsets=times(gap.random_offsets)))
 
 
 def displace_T_rc_ws(cal: Calibration, mm: float, seed: int) -> Calibration:
@@ -129,7 +138,9 @@ def _base_trial_config(cfg: RobustnessConfig) -> TrialConfig:
     base = build(TrialConfig, doc)
     if base.controller == "both":
         raise ConfigError("base", cfg.base, "a config with one controller (mpc or dls)")
-    return dataclasses.replace(base, seed=cfg.seed, trials=cfg.trials, video_trials=cfg.video_trials)
+    sim_config = base.sim_config if cfg.sim_config is None else cfg.sim_config
+    return dataclasses.replace(base, seed=cfg.seed, trials=cfg.trials, video_trials=cfg.video_trials,
+                               sim_config=sim_config)
 
 
 def point_row(factor: str, value: float, summary: dict[str, Any]) -> dict[str, Any]:
@@ -138,6 +149,7 @@ def point_row(factor: str, value: float, summary: dict[str, Any]) -> dict[str, A
     tt = summary.get("task_time_s", {})
     return {"factor": factor, "value": value, "n_trials": summary.get("n_trials"),
             "n_success": summary.get("n_success"), "success_rate": summary.get("success_rate"),
+            "n_suture_ready": summary.get("n_suture_ready"), "n_error": summary.get("n_error"),
             "n_task_completed": summary.get("n_task_completed"), "tip_error_mean_mm": tip.get("mean"),
             "task_time_mean_s": tt.get("mean")}
 
@@ -158,7 +170,8 @@ def run(cfg: RobustnessConfig, out: Path, options: RunOptions) -> dict[str, Any]
             summary = run_on(base, sim, d, options, perturb)  # type: ignore[arg-type]
             del summary  # the printable view; the row comes from the point's own summary.json
             rows.setdefault(name, []).append(point_row(name, value, summarise(read_records(d), base)))
-    summary = {"job": "robustness", "trials_per_point": cfg.trials, "base": cfg.base, "sweeps": rows}
+    summary = {"job": "robustness", "trials_per_point": cfg.trials, "base": cfg.base,
+               "sim_config": base.sim_config, "sweeps": rows}
     write_json(out / SUMMARY_FILE, summary)
     env = environment()
     write_json(out / ENVIRONMENT_FILE, env)
@@ -166,6 +179,10 @@ def run(cfg: RobustnessConfig, out: Path, options: RunOptions) -> dict[str, Any]
     return {f"{name} = {r['value']:g}": {
         "success_rate": r["success_rate"] if r["success_rate"] is not None else math.nan, "n": r["n_trials"]}
         for name, rs in rows.items() for r in rs}
+
+
+def _na(v: object) -> str:
+    return "n/a" if v is None else str(v)
 
 
 def write_robustness_report(out: Path, summary: dict[str, Any], config: dict[str, Any],
@@ -193,16 +210,19 @@ def write_robustness_report(out: Path, summary: dict[str, Any], config: dict[str
     fig.savefig(out / FIGURE_FILE, dpi=90)
     plt.close(fig)
     lines = ["# Robustness sweep", "",
-             f"Base config `{summary['base']}`; {summary['trials_per_point']} trials per point on the same seeds; "
+             f"Base config `{summary['base']}` under `{summary.get('sim_config')}`; "
+             f"{summary['trials_per_point']} trials per point on the same seeds; "
              "one factor changed at a time. Each point's own report is in its folder.", "",
              f"![success vs factor]({FIGURE_FILE})", "",
-             "| factor | value | success | tasks completed | mean tip error [mm] | mean task time [s] |",
-             "|---|---|---|---|---|---|"]
+             "| factor | value | success | suture-ready | error | tasks completed | mean tip error [mm] "
+             "| mean task time [s] |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, rows in sweeps.items():
         for r in rows:
             tip = "n/a" if r["tip_error_mean_mm"] is None else f"{r['tip_error_mean_mm']:.2f}"
             tt = "n/a" if r["task_time_mean_s"] is None else f"{r['task_time_mean_s']:.2f}"
             lines.append(f"| {name} {FACTORS[name].unit} | {r['value']:g} | {r['n_success']} / {r['n_trials']} | "
+                         f"{_na(r.get('n_suture_ready'))} | {_na(r.get('n_error'))} | "
                          f"{r['n_task_completed']} | {tip} | {tt} |")
     lines += ["", f"Commit `{env.get('git_commit')}`, seed {config.get('seed')}.", ""]
     path = out / REPORT_FILE

@@ -95,3 +95,25 @@ def test_sweep_runs_every_point_in_its_own_folder_and_tabulates(
     assert point_dir(tmp_path, "pixel_noise_sigma", 2.0).is_dir()
     assert (tmp_path / "fig_robustness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| pixel_noise_sigma [intensity levels] | 2 | 2 / 4 |" in (tmp_path / "report.md").read_text()
+
+
+def test_kinematic_scale_scales_every_part_of_a_preset() -> None:
+    base = load_sim_config("sim_gap_src.yaml")
+    gap = base.reality_gap
+    assert not gap.is_rigid  # the preset has non-rigid parts, or this test proves nothing
+    k2 = FACTORS["kinematic_error_scale"].sim(base, 2.0).reality_gap  # type: ignore[misc]
+    for name in ("joint_offsets", "backlash", "servo_stop_short", "grip_deflection", "random_offsets"):
+        np.testing.assert_allclose(getattr(k2, name), 2.0 * np.array(getattr(gap, name)), err_msg=name)
+    assert k2.shaft_sag_m == pytest.approx(2.0 * gap.shaft_sag_m)
+    assert FACTORS["kinematic_error_scale"].sim(base, 0.0).reality_gap.is_zero  # type: ignore[misc]
+
+
+def test_sim_config_replaces_the_bases_preset() -> None:
+    cfg = build(RobustnessConfig, read_yaml(REPO / "configs" / "robustness_bench.yaml"))
+    assert robustness._base_trial_config(cfg).sim_config == "sim_bench_dvrk.yaml"  # the base's own
+    moved = build(RobustnessConfig, {**read_yaml(REPO / "configs" / "robustness_bench.yaml"),
+                                     "sim_config": "sim_bench_src.yaml"})
+    base = robustness._base_trial_config(moved)
+    assert base.sim_config == "sim_bench_src.yaml"
+    assert base.trials == moved.trials
+    assert base.calibration.operator == "human"
