@@ -51,7 +51,7 @@ def test_experiment_configs_load_and_round_trip(path: Path) -> None:
     cfg = build(schema, doc)
     if doc["job"] in JOBS:  # the resolved config a run saves (config.yaml) builds the same object again
         assert build(schema, as_dict(cfg)) == cfg
-    if hasattr(cfg, "sim_config"):
+    if getattr(cfg, "sim_config", None) is not None:  # robustness: None keeps the base's preset
         load_sim_config(cfg.sim_config)
 
 
