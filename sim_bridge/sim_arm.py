@@ -1,10 +1,12 @@
 """The simulated PSM behind `ArmInterface` / `JawInterface` (CRTK names).
 
 Commands are checked (shape, finite, then the command rules of `planner.command_rules`: the NOMINAL joint
-limits of the kinematic config with the insertion >= the 45 mm RCM rule, and the cone and tip box when
-given `command_rules` with them; docs/psm.md) and refused with a typed error naming the joint or quantity,
-value and range: a second line of defence behind the servo and the task's path check; nothing is ever
-clamped. An accepted command becomes the target of MuJoCo's joint position servos, written once per
+limits of the kinematic config with the insertion >= the 45 mm RCM rule, and the cone, the tip box and the
+velocity limit when given `command_rules` with them; docs/psm.md) and refused with a typed error naming the
+joint or quantity, value and range: a second line of defence behind the servo and the task's path check;
+nothing is ever clamped. The velocity a `servo_jp` command asks for is its step from the current set-point
+over the time since that set-point was set (at least one tick): a jump after a pause is a fast command too.
+An accepted command becomes the target of MuJoCo's joint position servos, written once per
 control tick: ``ctrl = q_true_cmd + (kv / kp) * v_true_cmd`` (velocity feed-forward, the velocity being the
 finite difference of successive streamed commands, or the trajectory's velocity for `move_jp`).
 Measurements are the TRUE joints mapped back through the reality gap (what the encoders would say). A
@@ -142,6 +144,7 @@ class SimArm:
         self._jaw = SimJaw(mj, ids, targets, p.jaw, clock, velocity_feedforward)
         self._setpoint = gap.to_measured(targets[:-1].copy())
         self._setpoint_v = np.zeros(n)
+        self._setpoint_t = clock.now()  # when the set-point was last set [s] (the streamed velocity's base)
         self._traj: QuinticMove | None = None
         self._last_servo_tick = -10
         self._mj = mj
@@ -180,9 +183,12 @@ class SimArm:
 
     # ------------------------------------------------------------------------- commands
 
-    def _check(self, q: ArrayLike) -> NDArray[np.float64]:
+    def _check(self, q: ArrayLike, streamed: bool = False) -> NDArray[np.float64]:
         v = _as_command(q, len(self._names), "joint command")
         bad = self._rules.position_violation(v)
+        if bad is None and streamed and self._rules.limits.max_velocity is not None:
+            dt = max(self._clock.period, self._clock.now() - self._setpoint_t)
+            bad = self._rules.first_violation(v, (v - self._setpoint) / dt)
         if bad is None:
             return v
         if bad.rule in JOINT_RULES:  # the insertion rule reports its 45 mm as the lower limit
@@ -190,7 +196,7 @@ class SimArm:
         raise CommandOutsideRules(bad.rule, bad.quantity, bad.value, bad.lower, bad.upper)
 
     def servo_jp(self, q: ArrayLike) -> None:
-        qc = self._check(q)
+        qc = self._check(q, streamed=True)
         self._traj = None
         tick = self._clock.tick_index
         v = (qc - self._setpoint) / self._clock.period if self._last_servo_tick == tick - 1 \
@@ -210,6 +216,7 @@ class SimArm:
     def _apply(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> None:
         self._setpoint = q
         self._setpoint_v = v
+        self._setpoint_t = self._clock.now()
         if self._dyn is None:
             self._targets[:-1] = self._gap.to_true(q) + self._ff * self._gap.velocity_to_true(v)
             return
@@ -231,6 +238,7 @@ class SimArm:
         self._traj = None
         self._setpoint = self._gap.to_measured(self._targets[:-1].copy())
         self._setpoint_v = np.zeros(len(self._names))
+        self._setpoint_t = self._clock.now()
         self._last_servo_tick = -10
         self._jaw._reset()
         if self._dyn is not None:

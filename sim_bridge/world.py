@@ -21,6 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 from types import TracebackType
 
+from planner.command_rules import CommandRules
 from planner.psm_params import PSMParams, load_psm_params
 from sim_bridge._robosuite import import_robosuite
 from sim_bridge.calibration_scene import CalibrationSession
@@ -59,7 +60,9 @@ class SimWorld:
     """The simulated bench, and the one place that wires its parts: each part gets the narrow handles it
     uses (`sim_bridge.handles`), never the world. Use as a context manager, or call `close`."""
 
-    def __init__(self, cfg: SimConfig | str | Path | None = None) -> None:
+    def __init__(self, cfg: SimConfig | str | Path | None = None, command_rules: CommandRules | None = None) -> None:
+        """`command_rules`: what `arm` refuses beyond its joint rules (the servo's cone, box and velocity;
+        `experiments.trial.sim.arm_command_rules`); None checks the joint rules only."""
         if cfg is None or isinstance(cfg, str | Path):
             cfg = load_sim_config(cfg if cfg is not None else DEFAULT_SIM_CONFIG)
         self.cfg: SimConfig = cfg
@@ -78,7 +81,7 @@ class SimWorld:
         self._kinematics = KinematicsSync(mj, self._ticks)
         self.grasper: AssistantGrasper = env.assistant
         self.arm = SimArm(mj, ids, env.action_targets, self.params, self.gap, self._ticks,
-                          cfg.arm.velocity_feedforward)
+                          cfg.arm.velocity_feedforward, command_rules)
         self.clock = SimClock(self)
         # Every unplanned contact, per tick (ground truth for the record: `GroundTruth.unplanned_contacts`).
         self.contacts = ContactLog(mj, ids, lambda: self.grasper.is_holding)

@@ -35,7 +35,7 @@ from experiments.trial.config import TrialConfig
 from experiments.trial.pickup import TrialSetup, run_trial
 from experiments.trial.picture import fmt, plot_trial
 from experiments.trial.record import base_record, record_key
-from experiments.trial.sim import prepare_sim
+from experiments.trial.sim import arm_command_rules, prepare_sim
 from experiments.trial.summary import controllers_of, summarise
 from planner.grasp.plan import GraspPlanner
 from sim_bridge.config import SimConfig
@@ -67,7 +67,7 @@ class PickupWorker:
         est_config = dataclasses.replace(
             est_config, detector=dataclasses.replace(est_config.detector, colour_order="rgb"))
         self._own_world = world is None
-        world = world if world is not None else SimWorld(sim_cfg)
+        world = world if world is not None else SimWorld(sim_cfg, arm_command_rules(sim_cfg, cfg.servo.safety))
         self.setup = TrialSetup(world, cal, GraspPlanner.from_config(), model, est_config)
 
     def run(self, key: tuple[int, str]) -> dict[str, Any]:
@@ -114,12 +114,9 @@ def run_on(cfg: TrialConfig, sim_cfg: SimConfig, out: Path, options: RunOptions,
                 cal = perturb(cal)
             print("calibration: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                               for k, v in cal.report.items()), flush=True)
-            spec = PickupWorkerSpec(cfg, sim_cfg, cal, out)
-            local = (PickupWorker(cfg, sim_cfg, cal, out, world)
-                     if options.workers == 1 and options.backend == "local" else None)
-            if local is None:
-                world.close()  # the workers build their own
-            execute(spec, keys, base_record, log, options, progress, local_worker=local)
+        # The trials' worlds are their own: their arm refuses what the servo's rules refuse (`arm_command_rules`),
+        # where the calibration's operator jogs the tool with the joint rules only.
+        execute(PickupWorkerSpec(cfg, sim_cfg, cal, out), keys, base_record, log, options, progress)
     summary = summarise(log.records, cfg)
     write_json(out / SUMMARY_FILE, summary)
     env = environment()

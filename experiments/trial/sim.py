@@ -11,7 +11,11 @@ import math
 
 from estimation.needle import NeedleModel
 from experiments.trial.config import TrialConfig
+from planner.command_rules import CommandLimits, CommandRules
 from planner.errors import ConfigError
+from planner.kinematics import PSM
+from planner.psm_params import load_psm_params
+from servo.config import SafetyConfig
 from sim_bridge.config import SimConfig, load_sim_config
 
 # A painted band may be this much thicker than the wire [m]: a straight band must cover the curved wire
@@ -66,3 +70,14 @@ def prepare_sim(cfg: TrialConfig) -> SimConfig:
         raise ConfigError("servo.control_rate_hz", cfg.servo.control_rate_hz,
                           f"the simulator's control rate ({sim_cfg.physics.control_rate:g} Hz, {cfg.sim_config})")
     return sim_cfg
+
+
+def arm_command_rules(sim_cfg: SimConfig, safety: SafetyConfig) -> CommandRules:
+    """What the simulated arm refuses, as the second line of defence behind the servo and the path check
+    (docs/psm.md, "Command rules on every path"): the joint rules, the servo's cone and tip box, and the
+    dVRK's full velocity limits (the servo streams at `safety.velocity_scale` of them, the paths plan to 1x).
+    """
+    psm = PSM(load_psm_params(sim_cfg.arm.kinematics))
+    return CommandRules(psm, CommandLimits.for_psm(
+        psm, velocity_scale=1.0, cone_half_angle_rad=safety.cone_half_angle_rad,
+        workspace_lower_rc=safety.workspace_lower_rc, workspace_upper_rc=safety.workspace_upper_rc))
