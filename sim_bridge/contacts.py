@@ -2,9 +2,14 @@
 
 - `jaw_needle_contacts`: the grasp's contacts, needle against each jaw blade.
 - `ContactLog`: every UNPLANNED contact, fed once per control tick (`SimWorld.tick`). Planned are the grasp
-  (the needle against a blade's inner face, the face toward the other blade) and the assistant's hold (the
-  needle against the assistant's grasper while it holds). Everything else is logged per pair of bodies:
-  when, how many separate events, the peak net force. The boards and other world geoms are named by geom.
+  (the needle against a blade's inner face, the face toward the other blade, or against either blade while
+  the jaws are commanded closed) and the assistant's hold (the needle against the assistant's grasper while
+  it holds). Everything else is logged per pair of bodies: when, how many separate events, the peak net
+  force. The boards and other world geoms are named by geom.
+
+  Why "commanded closed" too: a held grasp squeezes the 0.8 mm wire 0.2 mm deep into the blades, often
+  near a blade's corner, where MuJoCo's box-capsule contact normal may be a side or end face's. Measured on
+  the dVRK bench's 40 grasps, the inner-face test alone logged the whole hold of 9 of them as unplanned.
 
 The log samples ``data.contact`` after each control tick's physics (the contacts of its last substep), so a
 contact shorter than one tick (2 ms at 500 Hz) can be missed; the peak force is the peak over ticks.
@@ -13,6 +18,7 @@ contact shorter than one tick (2 ms at 500 Hz) can be missed; the peak force is 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -26,6 +32,10 @@ from sim_bridge.handles import BenchIds, MjHandles
 # blade to the needle within 45 deg of the direction to the other blade (the inner face's normal is within
 # 40 deg of it up to the jaws' 80 deg opening; a tip, side or outer face is further off).
 INNER_FACE_COS = math.cos(math.radians(45.0))
+# Below this jaw set-point the jaws are closing on what lies between them [rad]: the blades meet the 0.8 mm
+# wire at an opening of 2 atan(0.4 / d), 11.4 deg at d = 4 mm from the hinge and less further out, where
+# grasps sit (7-9 mm on the bench); the approach holds the jaws wide open (>= 40 deg).
+JAWS_CLOSING_BELOW_RAD = math.radians(15.0)
 
 
 def jaw_needle_contacts(data: mujoco.MjData, ids: BenchIds) -> tuple[int, int]:
@@ -84,12 +94,15 @@ class _Tally:
 
 
 class ContactLog:
-    """Counts the unplanned contacts, tick by tick; `holding()` says whether the assistant holds the needle."""
+    """Counts the unplanned contacts, tick by tick; `holding()` says whether the assistant holds the needle,
+    `jaw_setpoint()` is the PSM jaw's commanded angle [rad]."""
 
-    def __init__(self, mj: MjHandles, ids: BenchIds, holding: Any) -> None:
+    def __init__(self, mj: MjHandles, ids: BenchIds, holding: Callable[[], bool],
+                 jaw_setpoint: Callable[[], float]) -> None:
         m = mj.model
         self._m, self._d = m, mj.data
         self._holding = holding
+        self._jaw_setpoint = jaw_setpoint
         self._needle = ids.needle_geoms
         a, b = ids.jaw_geoms
         self._other_blade = {a: b, b: a}
@@ -108,6 +121,8 @@ class ContactLog:
         if g1 in self._needle or g2 in self._needle:
             other = g2 if g1 in self._needle else g1
             if other in self._other_blade:
+                if self._jaw_setpoint() < JAWS_CLOSING_BELOW_RAD:
+                    return True
                 d = self._d
                 inward = d.geom_xpos[self._other_blade[other]] - d.geom_xpos[other]
                 n = np.linalg.norm(inward)

@@ -84,7 +84,8 @@ class SimWorld:
                           cfg.arm.velocity_feedforward, command_rules)
         self.clock = SimClock(self)
         # Every unplanned contact, per tick (ground truth for the record: `GroundTruth.unplanned_contacts`).
-        self.contacts = ContactLog(mj, ids, lambda: self.grasper.is_holding)
+        self.contacts = ContactLog(mj, ids, lambda: self.grasper.is_holding,
+                                   lambda: float(self.arm.jaw.setpoint_js().position[0]))
         self.ground_truth = GroundTruth(mj, ids, self._kinematics, cfg, self.grasper, self._ticks, self.contacts)
         self._camera: SimCamera | None = None
         self.episode_seed: int | None = None  # see `reset`

@@ -108,6 +108,19 @@ def test_with_compliance_and_collisions_a_centred_grasp_still_holds_through_the_
     assert b > 0
     assert r["drift_max_m"] < 1e-4  # as the weld bench's grasp (tests/sim_bridge/test_grasp.py)
     assert r["needle_rise_m"] == pytest.approx(0.010, abs=5e-4)
+    blades = [p.bodies for p in gt.unplanned_contacts().pairs if any("blade" in b for b in p.bodies)]
+    assert not blades  # the grasp is planned, not a collision
+
+
+def test_a_blade_touching_the_needle_with_the_jaws_open_is_unplanned(hard):
+    """The jaws open 40 deg, 4.5 mm off centre: a blade's outer face lands on the wire and pushes the needle
+    away before the close (measured: 4.0 mm, ~2.8 N, no blade holds it); that bump is logged."""
+    moved, contacts = close_off_centre(hard, 0.0045, open_deg=40.0)
+    assert moved > 1e-3
+    assert contacts == (0, 0)  # knocked out: neither blade holds it
+    pairs = [p for p in hard.ground_truth.unplanned_contacts().pairs if any("blade" in b for b in p.bodies)]
+    assert pairs, "an outer blade face pushed the needle away, and nothing was logged"
+    assert max(p.peak_force_n for p in pairs) > 0.5  # [N]
 
 
 def test_the_shaft_pushed_into_a_board_is_an_unplanned_contact(hard):
