@@ -9,7 +9,7 @@
 
   Why "commanded closed" too: a held grasp squeezes the 0.8 mm wire 0.2 mm deep into the blades, often
   near a blade's corner, where MuJoCo's box-capsule contact normal may be a side or end face's. Measured on
-  the dVRK bench's 40 grasps, the inner-face test alone logged the whole hold of 9 of them as unplanned.
+  the dVRK bench's 40 grasps, the inner-face test alone logged the whole hold (> 1 s) of 13 as unplanned.
 
 The log samples ``data.contact`` after each control tick's physics (the contacts of its last substep), so a
 contact shorter than one tick (2 ms at 500 Hz) can be missed; the peak force is the peak over ticks.
