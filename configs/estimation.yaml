@@ -88,6 +88,15 @@ estimation:
     # Velocity prior at initialisation: 50 mm/s and 1 rad/s (1 sigma) cover a hand-held needle.
     initial_velocity_std: 0.05
     initial_angular_velocity_std: 1.0
+    # The flip gate (estimation/flips.py, docs/estimation.md#no-flips): a candidate pose whose plane normal
+    # or tail -> tip direction points more than 90 deg away from the prediction's (a turn no needle makes
+    # in a frame) is not used and counted (flips_gated), unless it is seen in 8 frames in a row (counted
+    # flips_accepted: the filter re-initialises on it). 8 frames = 0.32 s at 25 Hz: longer than the 0.2 s
+    # (5-frame) marker occlusions of the robustness sweep, during which a wrong optimum may persist, and
+    # shorter than the 0.5 s lost_timeout (12 frames), so a real reversal is taken before the track is LOST.
+    # Off (false) by default: today's behaviour until it is measured on the renders.
+    flip_gate: false
+    flip_persistence_frames: 8
   stillness:
     # Decided on the markers' image motion (estimation/stillness.py): over a 0.4 s window (10 frames at
     # 25 Hz) each marker view's track is fitted by a line; its largest slope times depth / focal length
@@ -106,3 +115,37 @@ estimation:
     # The still pose is one fit to the image points of up to the last 50 resting frames (2 s at 25 Hz):
     # 300 points, ~1 ms per fit; older frames add little (the error is then dominated by calibration).
     batch_frames: 50
+  # Which image evidence the pose is fitted to: markers | markers+wire | wire (estimation/config.py).
+  # "markers" keeps the shipped behaviour; "markers+wire" adds the wire's image (estimation/wire.py).
+  features: markers
+  wire:
+    # The soft wire score (estimation/wire.py), tuned on MuJoCo renders (configs/sim_default.yaml's wire,
+    # rgba 0.78 0.80 0.84): the lit wire has blue - red = +8..+12 and value 170-210; the light board
+    # squares -3 and 150-165, the dark ones value ~10, the grey tools and jaws blue - red ~0, the green
+    # bands -6. After the 3x3 box blur the per-pixel noise of sim_gap.yaml (2 levels per channel) is
+    # ~0.9 levels of blue - red: a 2..7 ramp leaves the board > 5 sigma below its start.
+    blue_minus_red_min: 2
+    blue_minus_red_full: 7
+    # Value 80..120: keeps the wire's shaded side (~100-140), drops the dark board squares.
+    value_min: 80
+    value_full: 120
+    # 48 centre-line samples over the 180 deg arc (0.8 mm apart, ~4 px at 120 mm): the wire between
+    # and beyond the bands gives ~30 usable samples per image.
+    samples: 48
+    # The wire's profile is searched +- 12 px across the projected arc: a 15 deg tilt error of a needle
+    # tilted 45 deg moves the far arc ~10 px at 120 mm (f = 580 px, r = 12 mm).
+    search_px: 12
+    # Noise of one wire sample, and of a marker centroid when fitted with the wire. On MuJoCo renders
+    # (sim_gap.yaml, 15 still poses, tilt 0-65 deg, 100-145 mm) the samples' residuals at the true pose
+    # are 0.15-0.2 px RMS, biased by ~0.1 px (shading), coherently over neighbouring samples: 0.3 px; the
+    # markers' are 0.2-1.5 px RMS (median 0.5: the sleeves' shading moves their centroids), far above
+    # tracker.pixel_sigma's 0.3 px: 0.9 px, so that biased markers no longer set the tilt. The ratio 3
+    # measured best there (mean normal error 5.0 deg with the markers alone -> 0.9; ratio 1 left 4-7 deg
+    # at face-on).
+    sigma_px: 0.3
+    marker_sigma_px: 0.9
+    # Huber beyond 2 sigma (0.6 px): a profile caught on a jaw or a tool edge weighs less (~1/|r|).
+    huber_k: 2.0
+    # No samples within 0.6 mm of a band or an end of the wire (a band's sleeve ends and the cut wire ends
+    # shade the profile).
+    band_margin: 0.0006

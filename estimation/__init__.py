@@ -11,8 +11,9 @@ One concept per module:
   images; automatic initialisation, association, identities;
 - `triangulation`, `needle`, `reprojection`, `measurement`: DLT / Hartley-Sturm, the needle model and
   its triangulate-then-fit pose, the reprojection refinement, the checked per-frame measurement;
-- `kalman`, `stillness`, `pipeline`: the constant-velocity filter, the still decision and still pose,
-  and the pipeline (stereo pair + timestamp -> `state.NeedleEstimate`);
+- `kalman`, `flips`, `stillness`, `pipeline`: the constant-velocity filter, the gate on reversed poses,
+  the still decision and still pose, and the pipeline (stereo pair + timestamp -> `state.NeedleEstimate`,
+  which `NeedleEstimate.predicted_to` predicts to the time of use);
 - `synthetic`: rendered test scenes (speed and accuracy figures: `experiments.bench`).
 
 From the project's other packages it imports only planner's pure maths and roots (`planner.frames`,

@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal, TypeVar
 from pydantic import Field
 
 from planner.errors import ConfigError
-from planner.schema import Float, Int, Unit, config_dataclass, read_yaml, validate
+from planner.schema import Bool, Float, Int, Unit, config_dataclass, read_yaml, validate
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_ESTIMATION_CONFIG = CONFIG_DIR / "estimation.yaml"
@@ -99,6 +99,9 @@ class FilterConfig:
     reacquire_timeout: Annotated[S, Field(ge=0.0, le=60.0)]
     initial_velocity_std: Annotated[MPerS, Field(gt=0.0, le=10.0)]
     initial_angular_velocity_std: Annotated[Float, Unit("rad/s"), Field(gt=0.0, le=100.0)]
+    # The flip gate (`estimation.flips`): off by default (today's behaviour) until measured on the renders.
+    flip_gate: Bool = False
+    flip_persistence_frames: Annotated[Int, Field(ge=1, le=250)] = 8
 
 
 @config_dataclass
@@ -124,6 +127,36 @@ class StillnessConfig:
 
 
 @config_dataclass
+class WireConfig:
+    """The wire's image evidence (`estimation.wire`): a soft wire score per pixel, ramping from 0 to 1 as
+    blue-minus-red rises from `blue_minus_red_min` to `blue_minus_red_full` and as the value (max of the
+    channels) rises from `value_min` to `value_full` (8-bit levels, after a 3x3 box blur; blue - red is held
+    in -128..127); `samples` points
+    along the arc centre line, each measured by the centroid of the wire's score profile across the
+    projected arc within +- `search_px`; noise `sigma_px` per sample, Huber beyond `huber_k` sigma (the markers'
+    centroids, fitted with it, get `marker_sigma_px` instead of `tracker.pixel_sigma`); samples
+    within `band_margin` of a marker band or an end of the wire are not used."""
+
+    blue_minus_red_min: Annotated[Int, Field(ge=-127, le=127)]
+    blue_minus_red_full: Annotated[Int, Field(ge=-127, le=127)]
+    value_min: Annotated[Int, Field(ge=0, le=255)]
+    value_full: Annotated[Int, Field(ge=0, le=255)]
+    samples: Annotated[Int, Field(ge=8, le=256)]
+    search_px: Annotated[IntPx, Field(ge=2, le=100)]
+    sigma_px: Annotated[Px, Field(gt=0.0, le=20.0)]
+    marker_sigma_px: Annotated[Px, Field(gt=0.0, le=20.0)]
+    huber_k: Annotated[Float, Field(gt=0.0, le=100.0)]
+    band_margin: Annotated[M, Field(ge=0.0, le=0.01)]
+
+    def __post_init__(self) -> None:
+        if self.blue_minus_red_full <= self.blue_minus_red_min:
+            raise ConfigError("blue_minus_red_full", self.blue_minus_red_full,
+                              f"> blue_minus_red_min = {self.blue_minus_red_min}")
+        if self.value_full <= self.value_min:
+            raise ConfigError("value_full", self.value_full, f"> value_min = {self.value_min}")
+
+
+@config_dataclass
 class EstimationConfig:
     """The whole `configs/estimation.yaml`."""
 
@@ -131,6 +164,15 @@ class EstimationConfig:
     tracker: TrackerConfig
     filter: FilterConfig
     stillness: StillnessConfig
+    # The image evidence the pose is fitted to (docs/estimation.md): the markers' centroids ("markers",
+    # today's), the markers and the wire's image ("markers+wire", needs `wire`), the wire alone ("wire",
+    # markerless: not implemented yet, refused by the pipeline).
+    features: Literal["markers", "markers+wire", "wire"] = "markers"
+    wire: WireConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.features != "markers" and self.wire is None:
+            raise ConfigError("features", self.features, "'markers', or a 'wire' section for the wire evidence")
 
     @classmethod
     def from_yaml(cls, path: str | Path = DEFAULT_ESTIMATION_CONFIG) -> EstimationConfig:

@@ -7,7 +7,8 @@ reset to zero (a multiplicative / error-state filter), so the filter stays linea
 rotation as long as one frame's rotation is small.
 
 Process model: white-noise acceleration (Bar-Shalom's "discretised continuous white noise acceleration"
-model), spectral densities `accel_psd` [m^2/s^3] and `angular_accel_psd` [rad^2/s^3] from the config.
+model, `estimation.state.constant_velocity_model`, which `NeedleEstimate.predicted_to` shares), spectral
+densities `accel_psd` [m^2/s^3] and `angular_accel_psd` [rad^2/s^3] from the config.
 Two measurement updates:
 
 - `update_pixels` (what the pipeline uses): the marker centroids themselves, by an iterated extended
@@ -36,7 +37,7 @@ from estimation.checks import as_array, as_float, as_transform
 from estimation.config import FilterConfig
 from estimation.errors import InvalidInput, TimestampError
 from estimation.reprojection import PoseObservations
-from estimation.state import TrackStatus
+from estimation.state import ProcessNoise, TrackStatus, constant_velocity_model
 from planner import frames
 
 _H = np.hstack([np.eye(6), np.zeros((6, 6))])
@@ -60,8 +61,7 @@ class NeedleKalmanFilter:
         self._t_last_update: float | None = None
         self._updated_now = False
         self.gate_threshold = float(chi2.ppf(config.gate_probability, 6))
-        self._F = np.eye(12)
-        self._Q = np.zeros((12, 12))
+        self.process_noise = ProcessNoise(config.accel_psd, config.angular_accel_psd)
         self._gate_cache: dict[int, float] = {}
 
     # ------------------------------------------------------------------------------------------ state
@@ -176,14 +176,7 @@ class NeedleKalmanFilter:
         self._updated_now = False
         if dt == 0.0:
             return
-        F, Q = self._F, self._Q
-        for i in range(6):
-            F[i, i + 6] = dt
-        q3, q2, q1 = dt**3 / 3.0, dt**2 / 2.0, dt
-        for i, q in ((0, self.config.accel_psd), (3, self.config.angular_accel_psd)):
-            for k in range(3):
-                a, b = i + k, i + k + 6
-                Q[a, a], Q[a, b], Q[b, a], Q[b, b] = q3 * q, q2 * q, q2 * q, q1 * q
+        F, Q = constant_velocity_model(dt, self.process_noise)
         self._kf.predict(F=F, Q=Q)
         self._fold_rotation()
         self._t = t

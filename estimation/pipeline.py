@@ -20,6 +20,10 @@ Per frame:
    chi-square test, the needle moved meanwhile and the batch restarts (``batch_restarts``).
 5. Return a `state.NeedleEstimate`: pose in ``ee`` (and in ``rc`` if ``T_rc_ee`` is known), covariance,
    velocities, status, still flag, per-marker observations and running counters.
+
+With ``filter.flip_gate``, a candidate pose that reverses the needle against the prediction (a tracking
+update, a re-initialisation of a LOST track, a still batch) is not used unless it persists
+(`flips.FlipGate`; ``flips_gated`` / ``flips_accepted``).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from estimation.camera_io import load_stereo_opencv
 from estimation.checks import as_transform
 from estimation.config import DEFAULT_ESTIMATION_CONFIG, EstimationConfig
 from estimation.errors import TimestampError
+from estimation.flips import FlipGate, FlipVerdict
 from estimation.kalman import NeedleKalmanFilter
 from estimation.measurement import MeasureResult, PoseMeasurer, alternative_starts
 from estimation.needle import DEFAULT_NEEDLE_CONFIG, NeedleModel
@@ -54,6 +59,7 @@ from estimation.state import (
 )
 from estimation.stillness import StillnessDetector, StillPoseBatch
 from estimation.tracking import MarkerTracker
+from estimation.wire_fit import WireFeature
 
 # A tracking update needs >= 2 image points (4 constraints): one marker in stereo, or markers in two views.
 # A single point would still be a valid EKF update, but would let the unobserved directions drift while
@@ -91,9 +97,16 @@ class NeedlePipeline:
         self.stillness = StillnessDetector(config.stillness)
         self.batch = StillPoseBatch(rig, model, config.tracker.pixel_sigma, config.stillness.batch_frames,
                                     config.tracker.max_iterations, config.tracker.alternative_tilt)
+        # Reversals of the needle against the prediction (`estimation.flips`): one gate for the frame's
+        # measurement, one for the still-pose batch (each runs its own count of consecutive frames).
+        self.flips = FlipGate(config.filter.flip_gate, config.filter.flip_persistence_frames)
+        self.batch_flips = FlipGate(config.filter.flip_gate, config.filter.flip_persistence_frames)
         self._counts: Counter[str] = Counter()
         self._t: float | None = None
         self._reacquiring = False  # LOST, but the filter still predicts from its last pose (`_reacquire`)
+        # ``features: markers+wire``: the wire's image joins the markers' (`estimation.wire_fit`); None = markers.
+        self.wire = WireFeature.for_config(rig, model, config)
+        self._images: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None  # this frame's, for the wire
 
     @classmethod
     def from_files(cls, rig_path: str | Path, needle_path: str | Path = DEFAULT_NEEDLE_CONFIG,
@@ -113,6 +126,8 @@ class NeedlePipeline:
         self.filter.reset()
         self.stillness.reset()
         self.batch.reset()
+        self.flips.reset()
+        self.batch_flips.reset()
 
     def process(self, left: NDArray[np.uint8], right: NDArray[np.uint8], timestamp: float) -> NeedleEstimate:
         """Process one stereo pair captured at `timestamp` [s] (non-decreasing from frame to frame).
@@ -120,12 +135,14 @@ class NeedlePipeline:
         While tracking, only windows around the predicted markers are searched; at start-up and after
         LOST, the full images are.
         """
+        self._images = (left, right)
         return self._step(timestamp, lambda pred: self.tracker.track(left, right, pred),
                           lambda: self.tracker.initialise(left, right))
 
     def process_detections(self, left: list[MarkerDetection], right: list[MarkerDetection],
                            timestamp: float) -> NeedleEstimate:
         """Like `process`, from green-blob detections of the whole images (e.g. another detector's)."""
+        self._images = None
         return self._step(timestamp, lambda pred: self.tracker.associate(left, right, pred),
                           lambda: self.tracker.initialise_from(left, right))
 
@@ -187,6 +204,7 @@ class NeedlePipeline:
             c["no_measurement"] += 1
             return frame, None
         snap = kf.snapshot()
+        T_prior, rot_cov_prior = kf.pose, kf.pose_covariance[3:, 3:]
         accepted, d2, chi2_post = self._fuse(frame.points)
         n = frame.points.n_points
         # Consistency check: a gated frame, or one whose points do not fit the updated pose (reprojection
@@ -207,11 +225,38 @@ class NeedlePipeline:
                 frame = self._reject(frame, res.points, res.dropped)
             accepted, d2, chi2_post = self._fuse(frame.points)
             n = frame.points.n_points
+        if accepted and self._flip_gated(snap, T_prior, rot_cov_prior, frame.points):
+            return frame, UpdateInfo("tracking", n, False, d2, 2 * n, chi2_post)
         c["measurements_accepted" if accepted else "measurements_gated"] += 1
         return frame, UpdateInfo("tracking", n, accepted, d2, 2 * n, chi2_post)
 
+    def _flip_gated(self, snap: tuple[object, ...], T_prior: NDArray[np.float64], rot_cov_prior: NDArray[np.float64],
+                    points: StereoPoints) -> bool:
+        """After an accepted update: True if it reversed the needle against the prior (`estimation.flips`)
+        and was undone; a persistent reversal re-initialises the filter on the frame's own measurement."""
+        kf = self.filter
+        verdict = self.flips.check(T_prior, rot_cov_prior, kf.pose)
+        if verdict is FlipVerdict.SAME:
+            return False
+        T_post = kf.pose
+        kf.restore(snap)
+        m = self.measurer.measure(points, T_post).measurement if verdict is FlipVerdict.ACCEPTED else None
+        if m is None:
+            self._counts["flips_gated"] += 1
+            return True
+        if self.wire is not None and self._images is not None:  # re-seed with the wire's evidence too
+            m = self.wire.refine_measurement(m, points, self._images)
+        kf.initialise(_require_time(kf.time), m.T_ee_needle, m.covariance)
+        self.stillness.reset()
+        self.batch.reset()
+        self._counts["flips_accepted"] += 1
+        self._counts["measurements_accepted"] += 1
+        return False
+
     def _fuse(self, points: StereoPoints) -> tuple[bool, float, float]:
         obs = PoseObservations.from_points(self.rig, self.model, points)
+        if self.wire is not None and self._images is not None:
+            return self.wire.fuse(self.filter, obs, self._images)
         return self.filter.update_pixels(obs, self.config.tracker.pixel_sigma)
 
     def _reject(self, frame: FrameObservations, points: StereoPoints,
@@ -245,6 +290,15 @@ class NeedlePipeline:
             c["init_failures"] += 1
             return None
         m = best.measurement
+        if self.wire is not None and self._images is not None:  # the wire's ellipse sets the tilt and its sign
+            m = self.wire.refine_measurement(m, frame.points, self._images)
+        if self._reacquiring and self.filter.initialised:  # a LOST track's prediction: no reversal of it
+            verdict = self.flips.check(self.filter.pose, self.filter.pose_covariance[3:, 3:], m.T_ee_needle)
+            if verdict is FlipVerdict.GATED:
+                c["flips_gated"] += 1
+                return None
+            if verdict is FlipVerdict.ACCEPTED:
+                c["flips_accepted"] += 1
         c["views_dropped_by_consistency"] += len(best.dropped)
         self.filter.initialise(t, m.T_ee_needle, m.covariance)
         self._reacquiring = False
@@ -274,7 +328,7 @@ class NeedlePipeline:
             if still and not was_still:
                 start = self.stillness.window_start
                 self.batch.keep_since(t if start is None else start)
-            if still:
+            if still and self.wire is None:  # the markers-only batch would discard the wire's evidence
                 fit = self.batch.estimate(T)
                 if fit is not None and fit.chi2 > self.measurer.chi2_limit(fit.dof):
                     # One still pose does not explain the resting frames: the needle moved below the
@@ -282,6 +336,8 @@ class NeedlePipeline:
                     # it; restart the batch from this frame (the filter's pose stands meanwhile).
                     self._counts["batch_restarts"] += 1
                     self.batch.keep_since(t)
+                    fit = None
+                if fit is not None and self._batch_flip_gated(T, P, fit.T_ee_needle):
                     fit = None
                 if fit is not None and fit.covariance is not None:
                     _, _, d2 = kf.innovation(fit.T_ee_needle, fit.covariance)
@@ -294,7 +350,29 @@ class NeedlePipeline:
                     T, P = fit.T_ee_needle, fit.covariance
                     still_frames = self.batch.count
         T_rc = None if self.T_rc_ee is None else self.T_rc_ee @ T
-        return NeedleEstimate(t, status, still, T, T_rc, P, v, w, obs, update, still_frames, self.counters)
+        P12 = kf.covariance
+        if still_frames:  # the batch's pose: its correlation with the filter's velocities is not known
+            P12[:6, :6], P12[:6, 6:], P12[6:, :6] = P, 0.0, 0.0
+        return NeedleEstimate(t, status, still, T, T_rc, P, v, w, obs, update, still_frames, self.counters,
+                              P12, kf.process_noise)
+
+    def _batch_flip_gated(self, T_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
+                          T_fit: NDArray[np.float64]) -> bool:
+        """True if the still-pose batch reversed the needle against the filter (`estimation.flips`), not yet
+        persistently: the filter's pose stands. A persistent one re-seeds the filter (also ``mirror_flips``)."""
+        verdict = self.batch_flips.check(T_pred, P_pred[3:, 3:], T_fit)
+        if verdict is FlipVerdict.ACCEPTED:
+            self._counts["flips_accepted"] += 1
+        elif verdict is FlipVerdict.GATED:
+            self._counts["flips_gated"] += 1
+            return True
+        return False
+
+
+def _require_time(t: float | None) -> float:
+    if t is None:
+        raise TimestampError("internal: the needle filter has no time after an update")
+    return t
 
 
 def _check_timestamp(t: float, last: float | None) -> float:

@@ -6,13 +6,17 @@ camera frame ``ee`` [m]; pixel values are [px] in the distorted (as captured) im
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass, fields
 from enum import IntEnum, IntFlag, StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
 
+from estimation.errors import TimestampError
 from estimation.plane import Plane
+from planner import frames
 
 
 class MarkerId(IntEnum):
@@ -205,9 +209,40 @@ class TrackerCounters:
     coasting_frames: int = 0
     lost_events: int = 0  # transitions into LOST after having tracked
     reacquisitions: int = 0  # LOST tracks picked up again from >= 2 markers in stereo near the last pose
+    # Candidate poses (a tracking update, a re-initialisation, a still-pose batch) that reversed the plane
+    # normal or the tail -> tip direction against the prediction and were not used (`estimation.flips`) ...
+    flips_gated: int = 0
+    # ... and the times such evidence persisted for `filter.flip_persistence_frames` frames: re-initialised on it.
+    flips_accepted: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class ProcessNoise:
+    """The white-noise acceleration spectral densities of the filter's constant-velocity model
+    (``filter.accel_psd``, ``filter.angular_accel_psd`` in configs/estimation.yaml)."""
+
+    accel_psd: float  # [m^2/s^3]
+    angular_accel_psd: float  # [rad^2/s^3]
+
+
+def constant_velocity_model(dt: float, noise: ProcessNoise) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Transition F and process noise Q (12x12, state ``[c, dtheta, v, w]``) over `dt` [s] of the
+    constant-velocity model: Bar-Shalom's discretised continuous white-noise acceleration, per axis
+    ``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``. The filter's `predict` and `NeedleEstimate.predicted_to`
+    both use it, so a predicted estimate is the filter's own prediction."""
+    F = np.eye(12)
+    Q = np.zeros((12, 12))
+    for i in range(6):
+        F[i, i + 6] = dt
+    q3, q2, q1 = dt**3 / 3.0, dt**2 / 2.0, dt
+    for i, q in ((0, noise.accel_psd), (3, noise.angular_accel_psd)):
+        for k in range(3):
+            a, b = i + k, i + k + 6
+            Q[a, a], Q[a, b], Q[b, a], Q[b, b] = q3 * q, q2 * q, q2 * q, q1 * q
+    return F, Q
 
 
 @dataclass(frozen=True, eq=False)
@@ -228,6 +263,11 @@ class NeedleEstimate:
         update: how this frame's points entered the filter (None if there were too few).
         still_frames: frames in the still-pose batch (0 unless still).
         counters: the tracker's running counts, after this frame.
+        state_covariance: 12x12 covariance of ``[dc, dtheta, v, w]`` [SI] whose pose block is `covariance`
+            (None: not known, e.g. an estimate built by hand; `predicted_to` then keeps `covariance`).
+        process_noise: the filter's process model, for `predicted_to` (None: covariance not grown).
+        pose_time: the time [s] the pose, velocities and covariances refer to: None for `timestamp` (the
+            capture time); `predicted_to` sets it. ``timestamp`` stays the capture time of the frame.
     """
 
     timestamp: float
@@ -242,6 +282,48 @@ class NeedleEstimate:
     update: UpdateInfo | None
     still_frames: int
     counters: TrackerCounters
+    state_covariance: NDArray[np.float64] | None = None
+    process_noise: ProcessNoise | None = None
+    pose_time: float | None = None
+
+    @property
+    def time_of_pose(self) -> float:
+        """The time [s] the pose refers to: `pose_time`, or the capture time."""
+        return self.timestamp if self.pose_time is None else self.pose_time
+
+    def predicted_to(self, t: float) -> NeedleEstimate:
+        """This estimate predicted to time `t` [s] (>= `time_of_pose`) by the filter's constant-velocity
+        model (`constant_velocity_model`), e.g. from the frame's capture time to the time of use.
+
+        The centre moves by ``v dt`` and the rotation by ``exp(w dt)`` (``w`` in ``ee``: exact for a
+        constant twist), the covariance grows as the filter's ``F P F^T + Q``. The capture `timestamp`,
+        status, still flag, observations and counters are kept; `pose_time` becomes `t`. A LOST estimate
+        (no pose) is returned unchanged; without velocities the pose is kept (zero velocity); without
+        `state_covariance` and `process_noise` the covariance is kept.
+        """
+        if isinstance(t, bool) or not isinstance(t, int | float | np.floating | np.integer) or not math.isfinite(t):
+            raise TimestampError(f"t must be a finite number of seconds, got {t!r}")
+        t0 = self.time_of_pose
+        dt = float(t) - t0
+        if dt < 0.0:
+            raise TimestampError(f"t = {t!r} s is before the estimate's time {t0!r} s: an estimate is only "
+                                 "predicted forward")
+        if self.T_ee_needle is None or dt == 0.0:
+            return self
+        v = np.zeros(3) if self.velocity is None else self.velocity
+        w = np.zeros(3) if self.angular_velocity is None else self.angular_velocity
+        T = frames.transform(frames.so3_exp(w * dt) @ self.T_ee_needle[:3, :3], self.T_ee_needle[:3, 3] + v * dt)
+        T_rc = None
+        if self.T_rc_needle is not None:
+            T_rc = self.T_rc_needle @ frames.inverse(self.T_ee_needle) @ T  # T_rc_ee @ T
+        P6, P12 = self.covariance, self.state_covariance
+        if P6 is not None and P12 is not None and self.process_noise is not None:
+            F, Q = constant_velocity_model(dt, self.process_noise)
+            P12 = F @ P12 @ F.T + Q
+            P12 = 0.5 * (P12 + P12.T)
+            P6 = P12[:6, :6].copy()
+        return dataclasses.replace(self, T_ee_needle=T, T_rc_needle=T_rc, covariance=P6, state_covariance=P12,
+                                   pose_time=float(t))
 
     @property
     def centre_ee(self) -> NDArray[np.float64] | None:

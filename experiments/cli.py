@@ -7,7 +7,16 @@ import json
 import sys
 from pathlib import Path
 
-from experiments import bench, calibration_experiment, kinematics_dry_run, path_planning, report, robustness, trial
+from experiments import (
+    bench,
+    calibration_experiment,
+    estimation_accuracy,
+    kinematics_dry_run,
+    path_planning,
+    report,
+    robustness,
+    trial,
+)
 from experiments.config import apply_overrides, build, read_yaml
 from experiments.environment import environment
 from experiments.errors import Interrupted
@@ -23,6 +32,7 @@ JOBS = {
     "calibration": (calibration_experiment.CalibrationExperimentConfig, calibration_experiment.run),
     "path_planning": (path_planning.PathPlanningConfig, path_planning.run),
     "robustness": (robustness.RobustnessConfig, robustness.run),
+    "estimation_accuracy": (estimation_accuracy.EstimationAccuracyConfig, estimation_accuracy.run),
 }
 
 

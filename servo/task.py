@@ -18,6 +18,10 @@ HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE
   on MEASURED estimates (TRACKING, not a COASTING prediction) before and after the lift.
 - A LOST estimate, or one older than `max_estimate_age_s`, makes the arm brake to rest at the
   acceleration limits and wait there; nothing is ever extrapolated from an old estimate.
+- With `latency_aware` (off by default), FOLLOW and PLAN use the estimate predicted from its capture time
+  to the control tick (`NeedleEstimate.predicted_to`), and "older than" means older than the stream's
+  measured latency by more than `freshness_margin_frames` frame periods (`servo.freshness`), never more
+  than `max_prediction_s`. VERIFY still compares measured estimates at their capture times.
 Every state has a timeout; every transition is logged with its time and reason.
 
 The task sees the world only as numbers: the measured joints it is given and the estimates. The caller
@@ -42,6 +46,7 @@ from planner.kinematics import PSM
 from planner.trajectory import CheckedPaths, JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
 from servo.controller import Controller
 from servo.errors import TaskInvariantError
+from servo.freshness import StreamLatency
 from servo.pbvs import pbvs_error
 from servo.task_types import (
     TERMINAL,
@@ -117,6 +122,7 @@ class PickupTask:
         self._before_source = ""
         self._last_measured: NeedleEstimate | None = None  # newest valid estimate with status TRACKING
         self._q_lift: NDArray[np.float64] | None = None
+        self.latency = StreamLatency(self.cfg.latency_window_frames)  # measured when `latency_aware`
 
     # ---------------------------------------------------------------------------------------- helpers
 
@@ -157,8 +163,12 @@ class PickupTask:
         return local >= traj.duration
 
     def _valid(self, t: float, est: NeedleEstimate | None) -> bool:
-        return (est is not None and est.status is not TrackStatus.LOST and est.T_ee_needle is not None
-                and t - est.timestamp <= self.cfg.max_estimate_age_s)
+        if est is None or est.status is TrackStatus.LOST or est.T_ee_needle is None:
+            return False
+        c = self.cfg
+        if c.latency_aware:
+            return self.latency.is_fresh(t, est, c.freshness_margin_frames, c.max_estimate_age_s, c.max_prediction_s)
+        return t - est.timestamp <= c.max_estimate_age_s
 
     def _measured_since(self, t0: float) -> NeedleEstimate | None:
         """The newest valid MEASURED (TRACKING) estimate captured at or after time `t0` [s], if any."""
@@ -187,6 +197,7 @@ class PickupTask:
         self._qd = np.zeros(self.psm.n_joints)
         self._jaw = float(jaw_measured)
         self.controller.reset(self._q)
+        self.latency = StreamLatency(self.cfg.latency_window_frames)  # a new run: a new stream
         self.transitions.clear()
         self.state = TaskState.HOME
         self._t_state = t
@@ -194,9 +205,13 @@ class PickupTask:
 
     def step(self, t: float, estimate: NeedleEstimate | None) -> TaskOutput:
         """One control tick at time t [s] with the newest estimate (or None)."""
+        if self.cfg.latency_aware:
+            self.latency.observe(t, estimate)
         valid = self._valid(t, estimate)
         if valid and estimate is not None and estimate.status is TrackStatus.TRACKING:
             self._last_measured = estimate
+        if valid and estimate is not None and self.cfg.latency_aware:
+            estimate = estimate.predicted_to(t)  # FOLLOW and PLAN use the needle as it is now
         s = self.state
         mode = "idle"
         timeout = self.cfg.follow_timeout_s if s is TaskState.FOLLOW else self.cfg.motion_timeout_s

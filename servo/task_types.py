@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
-from planner.schema import Float, config_dataclass
+from planner.schema import Bool, Float, Int, config_dataclass
 from servo.pbvs import FOLLOW_OFFSET_WS
 
 
@@ -39,6 +39,19 @@ class TaskConfig:
     still_hold_s: Float = Field(0.5, ge=0.0, le=60.0)  # still flag must hold
     # An estimate older than this is stale: 3 frames at the paper's 25 Hz stream.
     max_estimate_age_s: Float = Field(0.12, ge=0.0, le=10.0)
+    # Latency-aware estimates (servo.freshness, docs/estimation.md#latency-aware-estimates). Off (false, the
+    # default): the fixed max_estimate_age_s above on the capture time, and the estimate used as captured,
+    # today's behaviour. On: every use of the pose is the estimate predicted to the control tick, and an
+    # estimate is fresh while its age beyond the stream's measured latency (median of the last
+    # latency_window_frames deliveries) is at most freshness_margin_frames measured frame periods.
+    latency_aware: Bool = False
+    # 2 frames: at today's 0.04 s latency and 25 Hz that is today's 0.12 s (0.04 + 2 x 0.04); one dropped
+    # frame (5 % in sim_gap.yaml) still leaves the next on time, as today.
+    freshness_margin_frames: Float = Field(2.0, ge=0.0, le=100.0)
+    latency_window_frames: Int = Field(25, ge=1, le=10_000)  # 1 s at 25 Hz: see servo.freshness
+    # Never predict further than this [s]: the estimator's own lost_timeout (configs/estimation.yaml), beyond
+    # which a hand-held needle's constant-velocity prediction is ~6.5 mm (1 sigma) off.
+    max_prediction_s: Float = Field(0.5, ge=0.0, le=10.0)
     jaw_open_rad: Float = Field(1.047, ge=-0.698, le=1.396)  # 60 deg
     jaw_closed_rad: Float = Field(-0.349, ge=-0.698, le=1.396)  # dVRK grips at -20 deg
     jaw_settle_s: Float = Field(0.3, ge=0.0, le=10.0)

@@ -1,0 +1,174 @@
+"""The joint markers + wire pose fit, and the pipeline's entry to it (docs/estimation.md).
+
+- `JointObservations`: markers (`reprojection.PoseObservations`) and wire (`wire.WireObservations`)
+  stacked behind the markers' interface (``n_points``, ``evaluate``), so that `reprojection.fit_pose` and
+  `kalman.NeedleKalmanFilter.update_pixels` fuse them unchanged. Every residual is scaled to the
+  tracker's ``pixel_sigma``, so both see one isotropic noise; pairs of scalar wire residuals fill the
+  (n, 2) rows.
+- `refine_with_wire`: the joint fit from a pose and from its `measurement.mirror_pose`; the one whose
+  wire matches better (`WireObservations.silhouette_cost`) is kept: the face-on two-solution ambiguity.
+- `WireFeature`: what `pipeline.NeedlePipeline` calls for ``features: markers+wire``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from estimation.camera import StereoRig
+from estimation.config import EstimationConfig, WireConfig
+from estimation.errors import InvalidInput
+from estimation.kalman import NeedleKalmanFilter
+from estimation.measurement import mirror_pose
+from estimation.needle import NeedleModel
+from estimation.reprojection import PoseObservations, RefinedPose, fit_pose
+from estimation.state import PoseMeasurement, StereoPoints
+from estimation.wire import WireObservations, wire_observations
+from planner import frames
+from planner.errors import ConfigError
+
+# The fit on the frozen wire (`WireObservations.freeze`) is re-measured at its result until it moves by
+# less than 5 um / 0.5 mrad (~0.03 px at 120 mm: the profile then finds the same points), at most 4 times
+# (a start 10-15 deg off converges in 2-3).
+REMEASURE_TOLERANCE_M = 5e-6
+REMEASURE_TOLERANCE_RAD = 5e-4
+MAX_REMEASURES = 4
+
+
+class JointObservations:
+    """Markers (`reprojection.PoseObservations`) and wire (`WireObservations`) as one observation set, the
+    markers' residuals scaled by `marker_scale` (``pixel_sigma / marker_sigma_px``) like the wire's."""
+
+    def __init__(self, markers: PoseObservations, wire: WireObservations, marker_scale: float = 1.0) -> None:
+        self.markers = markers
+        self.wire = wire
+        self.marker_scale = marker_scale
+
+    @property
+    def n_points(self) -> int:
+        return self.markers.n_points + self.wire.n_points
+
+    def evaluate(self, R: NDArray[np.float64], c: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+                                                                                 NDArray[np.float64]]:
+        r1, J1 = self.markers.evaluate(R, c) if self.markers.n_points else (np.zeros((0, 2)), np.zeros((0, 6)))
+        r2, J2 = self.wire.evaluate(R, c)
+        k = self.marker_scale
+        return np.concatenate([r1 * k, r2], axis=0), np.concatenate([J1 * k, J2], axis=0)
+
+
+def _fit_frozen(obs: JointObservations, T0: NDArray[np.float64], sigma_px: float,
+                max_iterations: int) -> RefinedPose:
+    """`fit_pose` on the wire frozen at the start, re-measured at each result, until the pose moves less
+    than `REMEASURE_TOLERANCE_M` / `_RAD` (at most `MAX_REMEASURES` times); the wire is left thawed."""
+    T = T0
+    try:
+        for _ in range(MAX_REMEASURES):
+            obs.wire.freeze(T[:3, :3], T[:3, 3])
+            ref = fit_pose(obs, T, sigma_px=sigma_px, max_iterations=max_iterations)
+            dc = float(np.linalg.norm(ref.T_ee_needle[:3, 3] - T[:3, 3]))
+            dr = float(np.linalg.norm(frames.so3_log(ref.T_ee_needle[:3, :3] @ T[:3, :3].T)))
+            T = ref.T_ee_needle
+            if dc < REMEASURE_TOLERANCE_M and dr < REMEASURE_TOLERANCE_RAD:
+                break
+    finally:
+        obs.wire.thaw()
+    return ref
+
+
+def refine_with_wire(markers: PoseObservations, wire: WireObservations, T_start: NDArray[np.float64], *,
+                     sigma_px: float, max_iterations: int, marker_sigma_px: float | None = None,
+                     try_mirror: bool = True) -> RefinedPose:
+    """The joint markers + wire fit from `T_start` and (if `try_mirror`) from its `mirror_pose`; of the
+    well-determined fits, the one with the lower marker chi-square (at `marker_sigma_px`, default
+    `sigma_px`) plus `WireObservations.silhouette_cost` is kept. The covariance is in units of
+    `sigma_px`, the noise every residual is scaled to."""
+    sm = sigma_px if marker_sigma_px is None else marker_sigma_px
+    obs = JointObservations(markers, wire, sigma_px / sm)
+    starts = [T_start, mirror_pose(T_start)] if try_mirror else [T_start]
+    best: tuple[float, RefinedPose] | None = None
+    for T0 in starts:
+        try:
+            ref = _fit_frozen(obs, T0, sigma_px, max_iterations)
+        except InvalidInput:
+            continue
+        R, c = ref.T_ee_needle[:3, :3], ref.T_ee_needle[:3, 3]
+        rm = markers.evaluate(R, c)[0] if markers.n_points else np.zeros((0, 2))
+        cost = float(np.sum(rm * rm)) / (sm * sm) + wire.silhouette_cost(R, c)
+        if best is None or (ref.well_determined and not best[1].well_determined) or (
+                ref.well_determined == best[1].well_determined and cost < best[0]):
+            best = (cost, ref)
+    if best is None:
+        raise InvalidInput("no start of the wire fit gave a valid pose")
+    return best[1]
+
+
+class WireFeature:
+    """What the pipeline calls for ``features: markers+wire`` (`for_config` gives None otherwise)."""
+
+    def __init__(self, rig: StereoRig, model: NeedleModel, config: WireConfig, pixel_sigma: float,
+                 colour_order: str, max_iterations: int) -> None:
+        self.rig = rig
+        self.model = model
+        self.config = config
+        self.pixel_sigma = pixel_sigma
+        self.colour_order = colour_order
+        self.max_iterations = max_iterations
+
+    @classmethod
+    def for_config(cls, rig: StereoRig, model: NeedleModel, config: EstimationConfig) -> WireFeature | None:
+        """The wire feature of `config`; None for ``features: markers``. Raises `ConfigError` for
+        ``features: wire`` (the markerless mode is not built yet)."""
+        if config.features == "markers":
+            return None
+        if config.features == "wire" or config.wire is None:
+            raise ConfigError("features", config.features, "'markers' or 'markers+wire' (the markerless 'wire' "
+                              "mode is not implemented yet)")
+        return cls(rig, model, config.wire, config.tracker.pixel_sigma, config.detector.colour_order,
+                   config.tracker.max_iterations)
+
+    def observations(self, images: tuple[NDArray[np.uint8], NDArray[np.uint8]],
+                     T_ee_needle: NDArray[np.float64]) -> WireObservations:
+        return wire_observations(self.rig, self.model, images, T_ee_needle, self.config, self.pixel_sigma,
+                                 self.colour_order)
+
+    def joint(self, markers: PoseObservations, images: tuple[NDArray[np.uint8], NDArray[np.uint8]],
+              T_ee_needle: NDArray[np.float64]) -> JointObservations:
+        """Markers plus the wire, its evidence windowed around the needle at `T_ee_needle` (the prior)."""
+        return JointObservations(markers, self.observations(images, T_ee_needle),
+                                 self.pixel_sigma / self.config.marker_sigma_px)
+
+    def fuse(self, kf: NeedleKalmanFilter, markers: PoseObservations,
+             images: tuple[NDArray[np.uint8], NDArray[np.uint8]]) -> tuple[bool, float, float]:
+        """Fuse the markers and the wire into `kf` (iterated EKF, `NeedleKalmanFilter.update_pixels`).
+
+        Returns (accepted, squared Mahalanobis distance of the joint innovation, the markers' own
+        reprojection chi-square at the updated pose, at `marker_sigma_px`, their noise in the joint fit):
+        the pipeline's consistency test compares the last with the markers' 2 n - 6 dof, as without the
+        wire (the wire's samples have their own robust weights and truncation instead).
+        """
+        T0 = kf.pose
+        joint = self.joint(markers, images, T0)
+        joint.wire.freeze(T0[:3, :3], T0[:3, 3])  # measured once at the prior, like the markers
+        accepted, d2, chi2_joint = kf.update_pixels(joint, self.pixel_sigma)  # type: ignore[arg-type]
+        if not accepted:
+            return accepted, d2, chi2_joint
+        T = kf.pose
+        r, _ = markers.evaluate(T[:3, :3], T[:3, 3])
+        sm = self.config.marker_sigma_px
+        return accepted, d2, float(np.sum(r * r)) / (sm * sm)
+
+    def refine_measurement(self, measurement: PoseMeasurement, points: StereoPoints,
+                           images: tuple[NDArray[np.uint8], NDArray[np.uint8]]) -> PoseMeasurement:
+        """The markers' measurement refined jointly with the wire, from it and from its mirror
+        (`refine_with_wire`); the markers' own if the joint fit fails or is not well determined."""
+        markers = PoseObservations.from_points(self.rig, self.model, points)
+        wire = self.observations(images, measurement.T_ee_needle)
+        try:
+            ref = refine_with_wire(markers, wire, measurement.T_ee_needle, sigma_px=self.pixel_sigma,
+                                   max_iterations=self.max_iterations, marker_sigma_px=self.config.marker_sigma_px)
+        except InvalidInput:
+            return measurement
+        if not ref.well_determined or ref.covariance is None:
+            return measurement
+        return PoseMeasurement(ref.T_ee_needle, ref.covariance, ref.rms_px, measurement.n_points, measurement.chi2,
+                               measurement.dof, "reprojection+wire", measurement.fit_rms)
