@@ -45,3 +45,6 @@ class TrialConfig:
     task: TaskConfig = Field(default_factory=TaskConfig)
     # Compute latency on the sim clock (experiments/trial/compute.py); off by default: today's records.
     compute: ComputeConfig = Field(default_factory=ComputeConfig)
+    # What the estimator fits (estimation.config.EstimationConfig.features, docs/estimation.md): the three
+    # bands alone, or the bands and the wire's image. Default "markers": the shipped results are of it.
+    needle_features: Literal["markers", "markers+wire"] = "markers"

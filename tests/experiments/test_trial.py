@@ -50,6 +50,13 @@ def test_trial_config_errors_name_the_key() -> None:
         build(TrialConfig, doc)
 
 
+def test_needle_features_are_markers_by_default_and_checked() -> None:
+    assert build(TrialConfig, read_yaml(TRIAL)).needle_features == "markers"
+    assert build(TrialConfig, {**read_yaml(TRIAL), "needle_features": "markers+wire"}).needle_features == "markers+wire"
+    with pytest.raises(ConfigError, match="needle_features"):
+        build(TrialConfig, {**read_yaml(TRIAL), "needle_features": "wire+magic"})
+
+
 def test_a_servo_rate_other_than_the_sims_is_refused(tmp_path: Path) -> None:
     assert main(["run", str(TRIAL), "--set", "servo.control_rate_hz=1000", "--out", str(tmp_path)]) == 2
 
