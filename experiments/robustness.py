@@ -33,11 +33,12 @@ from pydantic import Field
 from experiments.calibration import Calibration
 from experiments.config import as_dict, build, read_yaml
 from experiments.environment import environment
+from experiments.errors import Interrupted
 from experiments.paper import load_paper_reference
 from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, read_records, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.trial import TrialConfig, prepare_sim, run_on, summarise
-from planner.errors import ConfigError
+from planner.errors import ConfigError, NeedlePickupError
 from planner.schema import Float, Int, Str, config_dataclass
 from sim_bridge.config import SimConfig
 
@@ -154,6 +155,14 @@ def point_row(factor: str, value: float, summary: dict[str, Any]) -> dict[str, A
             "task_time_mean_s": tt.get("mean")}
 
 
+def failed_point_row(factor: str, value: float, trials: int, error: Exception) -> dict[str, Any]:
+    """A point whose set-up (e.g. the calibration under that much kinematic error) raised: every trial of it
+    is an `error`, never a success or a miss (docs/scoring.md)."""
+    return {"factor": factor, "value": value, "n_trials": trials, "n_success": 0, "success_rate": 0.0,
+            "n_suture_ready": 0, "n_error": trials, "n_task_completed": 0, "tip_error_mean_mm": None,
+            "task_time_mean_s": None, "setup_error": f"{type(error).__name__}: {error}"}
+
+
 def run(cfg: RobustnessConfig, out: Path, options: RunOptions) -> dict[str, Any]:
     base = _base_trial_config(cfg)
     sim0 = prepare_sim(base)
@@ -167,8 +176,14 @@ def run(cfg: RobustnessConfig, out: Path, options: RunOptions) -> dict[str, Any]
             sim = factor.sim(sim0, value) if factor.sim else sim0
             perturb = (lambda c, f=factor, v=value: f.calibration(c, v, cfg.seed)) if factor.calibration else None
             print(f"--- {name} = {value:g} {factor.unit}", flush=True)
-            summary = run_on(base, sim, d, options, perturb)  # type: ignore[arg-type]
-            del summary  # the printable view; the row comes from the point's own summary.json
+            try:
+                run_on(base, sim, d, options, perturb)  # type: ignore[arg-type]
+            except Interrupted:
+                raise
+            except NeedlePickupError as e:  # the point's set-up failed (its calibration): all its trials are errors
+                print(f"    this point's set-up failed, its {cfg.trials} trials count as errors: {e}", flush=True)
+                rows.setdefault(name, []).append(failed_point_row(name, value, cfg.trials, e))
+                continue
             rows.setdefault(name, []).append(point_row(name, value, summarise(read_records(d), base)))
     summary = {"job": "robustness", "trials_per_point": cfg.trials, "base": cfg.base,
                "sim_config": base.sim_config, "sweeps": rows}
@@ -224,6 +239,10 @@ def write_robustness_report(out: Path, summary: dict[str, Any], config: dict[str
             lines.append(f"| {name} {FACTORS[name].unit} | {r['value']:g} | {r['n_success']} / {r['n_trials']} | "
                          f"{_na(r.get('n_suture_ready'))} | {_na(r.get('n_error'))} | "
                          f"{r['n_task_completed']} | {tip} | {tt} |")
+    failed = [(name, r) for name, rows in sweeps.items() for r in rows if r.get("setup_error")]
+    if failed:
+        lines += ["", "Points whose set-up raised (their trials count as errors):", ""]
+        lines += [f"- {name} = {r['value']:g}: {r['setup_error']}" for name, r in failed]
     lines += ["", f"Commit `{env.get('git_commit')}`, seed {config.get('seed')}.", ""]
     path = out / REPORT_FILE
     path.write_text("\n".join(lines))

@@ -117,3 +117,37 @@ def test_sim_config_replaces_the_bases_preset() -> None:
     assert base.sim_config == "sim_bench_src.yaml"
     assert base.trials == moved.trials
     assert base.calibration.operator == "human"
+
+
+def test_a_point_whose_setup_raises_counts_its_trials_as_errors_and_the_sweep_goes_on(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def fake_run_on(cfg, sim_cfg, out, options, perturb=None):
+        if sim_cfg.camera.faults.pixel_noise_sigma > 5.0:
+            raise ConfigError("calibration.extrinsic_board", None, "a board the corner detector finds")
+        out.mkdir(parents=True, exist_ok=True)
+        with (out / TRIALS_FILE).open("w") as f:
+            for i in range(cfg.trials):
+                f.write(json.dumps({"trial": i, "controller": cfg.controller, "outcome": "success",
+                                    "task_completed": True, "tip_error_mm": 1.0, "tip_error_ws_mm": [1.0, 0.0, 0.0],
+                                    "task_time_s": 4.0}) + "\n")
+        return {}
+
+    monkeypatch.setattr(robustness, "run_on", fake_run_on)
+    cfg = build(RobustnessConfig, {"job": "robustness", "trials": 3, "sweeps": {"pixel_noise_sigma": [0.0, 9.0, 2.0]}})
+    robustness.run(cfg, tmp_path, RunOptions())
+    rows = json.loads((tmp_path / "summary.json").read_text())["sweeps"]["pixel_noise_sigma"]
+    assert [(r["value"], r["n_success"], r["n_error"]) for r in rows] == [(0.0, 3, 0), (9.0, 0, 3), (2.0, 3, 0)]
+    assert "extrinsic_board" in rows[1]["setup_error"]
+    assert "calibration.extrinsic_board" in (tmp_path / "report.md").read_text()
+
+
+def test_an_interrupt_is_not_a_failed_point(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from experiments.errors import Interrupted
+
+    def interrupted(*args, **kwargs):
+        raise Interrupted("interrupted by the user (Ctrl-C); --resume continues")
+
+    monkeypatch.setattr(robustness, "run_on", interrupted)
+    cfg = build(RobustnessConfig, {"job": "robustness", "trials": 1, "sweeps": {"pixel_noise_sigma": [0.0]}})
+    with pytest.raises(Interrupted):
+        robustness.run(cfg, tmp_path, RunOptions())
