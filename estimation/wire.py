@@ -102,12 +102,9 @@ def _to_raw(camera: CameraIntrinsics, uv_ideal: NDArray[np.float64]) -> NDArray[
     if not camera.is_distorted:
         return uv_ideal
     shape = uv_ideal.shape
-    xy = camera.normalised(uv_ideal.reshape(-1, 2))
-    d = camera.distort_normalised(xy)
-    K = camera.K
-    u = K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2]
-    v = K[1, 1] * d[:, 1] + K[1, 2]
-    return np.stack([u, v], axis=1).reshape(shape)
+    # distort_normalised returns raw pixels (K applied): applying K again put a calibrated (distorted)
+    # camera's wire search ~fx times off, so the wire evidence was lost on every calibrated rig.
+    return camera.distort_normalised(camera.normalised(uv_ideal.reshape(-1, 2))).reshape(shape)
 
 
 @functools.lru_cache(maxsize=8)
