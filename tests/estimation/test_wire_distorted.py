@@ -28,6 +28,8 @@ def test_the_evidence_window_is_around_the_raw_pixels() -> None:
     uv = np.array([[560.0, 60.0], [600.0, 40.0]])
     x0, y0, x1, y1 = evidence_window(cam, uv, 12)
     raw = _to_raw(cam, uv)
-    assert x0 <= raw[:, 0].min() and raw[:, 0].max() <= x1
-    assert y0 <= raw[:, 1].min() and raw[:, 1].max() <= y1
+    assert x0 <= raw[:, 0].min()
+    assert raw[:, 0].max() <= x1
+    assert y0 <= raw[:, 1].min()
+    assert raw[:, 1].max() <= y1
     assert x1 - x0 < 200  # a window, not the whole image
