@@ -31,6 +31,11 @@ targets:
     unit: ms
     median_max: 16.7
     source: "issue 8: >= 60 Hz at 1280x1024"
+  perception_markers_wire_640x480:
+    unit: ms
+    median_max: 5.0
+    p99_max: 15.0
+    source: "issue 14: markers+wire <= 5 ms median / 15 ms p99, one core, 640x480 stereo pair to a filtered pose"
   control_step:
     unit: ms
     median_max: 1.0

@@ -50,6 +50,11 @@ estimation:
     # to a quarter of the band, ~5 px): not used. Above 250 %, it merged with something green.
     partial_area_ratio: 0.5
     merged_area_ratio: 2.5
+    # Opt-in: correct a partly covered band's centroid from its uncovered end (estimation/partial.py;
+    # docs/estimation.md, "Partly covered markers"), when known to partial_max_sigma_px (~3x the 0.3 px
+    # centroid noise the fit assumes, ~the 0.9 px of wire.marker_sigma_px). false = dropped (shipped).
+    partial_correction: false
+    partial_max_sigma_px: 1.0
     # Triangulate-then-fit consistency at initialisation (needle.FIT_RMS_THRESHOLD): ~4 sigma of the
     # 3-point fit residual at 120 mm.
     fit_rms_threshold: 0.003
@@ -117,6 +122,9 @@ estimation:
     batch_frames: 50
   # Which image evidence the pose is fitted to: markers | markers+wire | wire (estimation/config.py).
   # "markers" keeps the shipped behaviour; "markers+wire" adds the wire's image (estimation/wire.py).
+  # exposure (default: absent, no test): skip blown-out or dark frames, counted (estimation/exposure.py;
+  # docs/estimation.md, "Bad input and faults"). Opt in with:
+  #   exposure: {stride_px: 4, clipped_level: 250, overexposed_fraction: 0.25, dark_percentile: 99.0}
   features: markers
   wire:
     # The soft wire score (estimation/wire.py), tuned on MuJoCo renders (configs/sim_default.yaml's wire,

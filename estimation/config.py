@@ -80,6 +80,10 @@ class TrackerConfig:
     max_consistency_drops: Annotated[Int, Field(ge=0, le=4)]
     max_iterations: Annotated[Int, Field(ge=1, le=100)]
     alternative_tilt: Annotated[Float, Unit("rad"), Field(gt=0.0, le=1.6)]
+    # A partly covered band (PARTIAL) gets its centroid from its visible end and the predicted footprint
+    # (`estimation.partial`) when that centre is known to `partial_max_sigma_px`; False = dropped (shipped).
+    partial_correction: Bool = False
+    partial_max_sigma_px: Annotated[Px, Field(gt=0.0, le=10.0)] = 1.0
 
     def __post_init__(self) -> None:
         if self.gate_min_px > self.gate_max_px:
@@ -157,6 +161,19 @@ class WireConfig:
 
 
 @config_dataclass
+class ExposureConfig:
+    """The image exposure test (`estimation.exposure`), on every `stride_px`-th pixel of each image's max
+    channel: blown out if more than `overexposed_fraction` of them are at or above `clipped_level`; too
+    dark if their `dark_percentile` percentile is below the detector's ``value_min`` (no marker could
+    pass its value threshold)."""
+
+    stride_px: Annotated[IntPx, Field(ge=1, le=64)]
+    clipped_level: Annotated[Int, Field(ge=1, le=255)]
+    overexposed_fraction: Annotated[Float, Field(gt=0.0, le=1.0)]
+    dark_percentile: Annotated[Float, Field(gt=0.0, le=100.0)]
+
+
+@config_dataclass
 class EstimationConfig:
     """The whole `configs/estimation.yaml`."""
 
@@ -166,9 +183,12 @@ class EstimationConfig:
     stillness: StillnessConfig
     # The image evidence the pose is fitted to (docs/estimation.md): the markers' centroids ("markers",
     # today's), the markers and the wire's image ("markers+wire", needs `wire`), the wire alone ("wire",
-    # markerless: not implemented yet, refused by the pipeline).
+    # markerless: `estimation.wire_track`, needs `wire`; the sim must paint no bands).
     features: Literal["markers", "markers+wire", "wire"] = "markers"
     wire: WireConfig | None = None
+    # Frames whose images are blown out or too dark are not searched (the filter coasts, counted); None =
+    # no test (the shipped behaviour: such frames find no markers and coast anyway, uncounted).
+    exposure: ExposureConfig | None = None
 
     def __post_init__(self) -> None:
         if self.features != "markers" and self.wire is None:

@@ -207,8 +207,10 @@ class NeedleKalmanFilter:
         self._updated_now = True
         return True, d2
 
-    def update_pixels(self, obs: PoseObservations, sigma_px: float) -> tuple[bool, float, float]:
-        """Fuse image points (ideal pixels, isotropic noise `sigma_px` [px]) by an iterated EKF update.
+    def update_pixels(self, obs: PoseObservations, sigma_px: float,
+                      tolerance: float = _IEKF_TOLERANCE) -> tuple[bool, float, float]:
+        """Fuse image points (ideal pixels, isotropic noise `sigma_px` [px]) by an iterated EKF update,
+        iterated until a step changes the pose by < `tolerance` [m, rad] (at most 5 iterations).
 
         Returns (accepted, squared Mahalanobis distance of the innovation at the prior, posterior
         reprojection chi-square). Rejected (state unchanged) if the Mahalanobis distance exceeds the
@@ -235,7 +237,7 @@ class NeedleKalmanFilter:
             # Linearised at x: h(x') ~ h(x) + H (x' - x), so the MAP step is x0 + K (r(x) + H (x - x0)).
             y = r.reshape(-1) + J @ (x[:6] - x0[:6])
             x_new = x0 + np.linalg.solve(S, PH.T).T @ y
-            done = bool(np.max(np.abs(x_new[:6] - x[:6])) < _IEKF_TOLERANCE)
+            done = bool(np.max(np.abs(x_new[:6] - x[:6])) < tolerance)
             x = x_new
             try:
                 r, J = obs.evaluate(frames.so3_exp(x[3:6]) @ R_ref, x[:3])

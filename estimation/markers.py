@@ -30,6 +30,21 @@ class MarkerDetector:
         self._lo = np.array([config.hue_min, config.saturation_min, config.value_min], dtype=np.uint8)
         self._hi = np.array([config.hue_max, 255, 255], dtype=np.uint8)
 
+    @property
+    def code(self) -> int:
+        """The OpenCV colour conversion to HSV of the configured channel order."""
+        return self._code
+
+    @property
+    def lo(self) -> NDArray[np.uint8]:
+        """Lower HSV bound of the green mask."""
+        return self._lo
+
+    @property
+    def hi(self) -> NDArray[np.uint8]:
+        """Upper HSV bound of the green mask."""
+        return self._hi
+
     def detect(self, image: NDArray[np.uint8], rois: list[Roi] | None = None, *,
                max_count: int | None = None) -> list[MarkerDetection]:
         """Green blobs of at least ``min_area_px``, largest first.

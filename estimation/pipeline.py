@@ -21,6 +21,10 @@ Per frame:
 5. Return a `state.NeedleEstimate`: pose in ``ee`` (and in ``rc`` if ``T_rc_ee`` is known), covariance,
    velocities, status, still flag, per-marker observations and running counters.
 
+Faults (docs/estimation.md, "Bad input and faults"): with ``exposure`` set, a blown-out or dark pair is
+not searched (``frames_overexposed`` / ``frames_underexposed``); a prediction with fewer than 2 marker
+views inside the images counts ``needle_out_of_view``; either way the filter coasts, then goes LOST.
+
 With ``filter.flip_gate``, a candidate pose that reverses the needle against the prediction (a tracking
 update, a re-initialisation of a LOST track, a still batch) is not used unless it persists
 (`flips.FlipGate`; ``flips_gated`` / ``flips_accepted``).
@@ -39,9 +43,10 @@ from numpy.typing import NDArray
 
 from estimation.camera import StereoRig
 from estimation.camera_io import load_stereo_opencv
-from estimation.checks import as_transform
+from estimation.checks import as_image, as_transform
 from estimation.config import DEFAULT_ESTIMATION_CONFIG, EstimationConfig
 from estimation.errors import TimestampError
+from estimation.exposure import Exposure, stereo_exposure
 from estimation.flips import FlipGate, FlipVerdict
 from estimation.kalman import NeedleKalmanFilter
 from estimation.measurement import MeasureResult, PoseMeasurer, alternative_starts
@@ -50,6 +55,8 @@ from estimation.prediction import CameraPrediction, FrameObservations, predict_m
 from estimation.reprojection import PoseObservations
 from estimation.state import (
     MarkerDetection,
+    MarkerId,
+    MarkerObservation,
     NeedleEstimate,
     StereoPoints,
     TrackerCounters,
@@ -60,6 +67,7 @@ from estimation.state import (
 from estimation.stillness import StillnessDetector, StillPoseBatch
 from estimation.tracking import MarkerTracker
 from estimation.wire_fit import WireFeature
+from estimation.wire_track import MarkerlessStep
 
 # A tracking update needs >= 2 image points (4 constraints): one marker in stereo, or markers in two views.
 # A single point would still be a valid EKF update, but would let the unobserved directions drift while
@@ -106,6 +114,7 @@ class NeedlePipeline:
         self._reacquiring = False  # LOST, but the filter still predicts from its last pose (`_reacquire`)
         # ``features: markers+wire``: the wire's image joins the markers' (`estimation.wire_fit`); None = markers.
         self.wire = WireFeature.for_config(rig, model, config)
+        self.markerless = MarkerlessStep.for_config(rig, model, config)  # ``features: wire``, else None
         self._images: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None  # this frame's, for the wire
 
     @classmethod
@@ -135,7 +144,19 @@ class NeedlePipeline:
         While tracking, only windows around the predicted markers are searched; at start-up and after
         LOST, the full images are.
         """
+        if self.markerless is not None:  # ``features: wire``: the wire alone (`estimation.wire_track`)
+            self._t = _check_timestamp(timestamp, self._t)
+            return self.markerless.process(self, (left, right), self._t)
         self._images = (left, right)
+        exp = self.config.exposure
+        if exp is not None:  # a blown-out or dark pair is not searched: the filter coasts (`estimation.exposure`)
+            size = self.rig.size
+            verdict = stereo_exposure(as_image(left, "left", size), as_image(right, "right", size), exp,
+                                      self.config.detector.value_min)
+            if verdict is not Exposure.OK:
+                self._images = None
+                self._counts[f"frames_{verdict.value}"] += 1
+                return self._step(timestamp, _unobserved, lambda: _unobserved(None))
         return self._step(timestamp, lambda pred: self.tracker.track(left, right, pred),
                           lambda: self.tracker.initialise(left, right))
 
@@ -167,7 +188,7 @@ class NeedlePipeline:
             if self._reacquiring and (last is None or t - last > self.config.filter.reacquire_timeout):
                 self.reset()
         if kf.initialised and not self._reacquiring:
-            frame = observe(predict_markers(self.rig, self.model, kf.pose, kf.pose_covariance, self.config.tracker))
+            frame = observe(self._predict())
             c.update(frame.events)
             frame, update = self._track_update(frame)
         else:
@@ -186,8 +207,7 @@ class NeedlePipeline:
         """A LOST track whose full-image search found no marker triple (one marker under the jaws): search
         around the filter's prediction from its last pose, and fuse the frame if >= 2 markers are seen in
         stereo there (checked like a tracking frame); else keep the full-image search's frame."""
-        kf = self.filter
-        frame = observe(predict_markers(self.rig, self.model, kf.pose, kf.pose_covariance, self.config.tracker))
+        frame = observe(self._predict())
         if sum(o.in_both for o in frame.observations) < MIN_REACQUIRE_STEREO_MARKERS:
             return searched, None
         self._counts.update(frame.events)
@@ -196,6 +216,15 @@ class NeedlePipeline:
             self._reacquiring = False
             self._counts["reacquisitions"] += 1
         return frame, update
+
+    def _predict(self) -> tuple[CameraPrediction, CameraPrediction]:
+        """The filter's predicted markers; counts ``needle_out_of_view`` when fewer than `MIN_UPDATE_POINTS`
+        marker views fall inside the images (nothing can be measured: the filter coasts, then goes LOST)."""
+        kf = self.filter
+        pred = predict_markers(self.rig, self.model, kf.pose, kf.pose_covariance, self.config.tracker)
+        if int(pred[0].in_view.sum() + pred[1].in_view.sum()) < MIN_UPDATE_POINTS:
+            self._counts["needle_out_of_view"] += 1
+        return pred
 
     def _track_update(self, frame: FrameObservations) -> tuple[FrameObservations, UpdateInfo | None]:
         c = self._counts
@@ -367,6 +396,18 @@ class NeedlePipeline:
             self._counts["flips_gated"] += 1
             return True
         return False
+
+
+def _unobserved(prediction: tuple[CameraPrediction, CameraPrediction] | None) -> FrameObservations:
+    """A frame that was not searched (a blown-out or dark pair): nothing seen, identities as predicted."""
+    obs = []
+    for i in range(3):
+        st = [ViewStatus.UNKNOWN if prediction is None else
+              ViewStatus.HIDDEN if prediction[ci].in_view[i] else ViewStatus.OUTSIDE for ci in range(2)]
+        obs.append(MarkerObservation(MarkerId(i), None, None, st[0], st[1]))
+    none = np.zeros(3, dtype=bool)
+    return FrameObservations((obs[0], obs[1], obs[2]), StereoPoints(np.zeros((3, 2)), np.zeros((3, 2)), none, none),
+                             None, Counter())
 
 
 def _require_time(t: float | None) -> float:

@@ -51,6 +51,11 @@ class CameraPrediction:
     in_view: NDArray[np.bool_]
     area_lo: NDArray[np.float64]
     area_hi: NDArray[np.float64]
+    # (3, 2, 2) each band's two end points on the centre line at the predicted pose, captured image [px]
+    # (`estimation.partial` fits a partly covered band's centre to them); None if not predicted.
+    ends: NDArray[np.float64] | None = None
+    # (3, 2) shortest and longest projected band length over the orientation uncertainty [px].
+    length_range: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,5 +136,6 @@ def predict_markers(rig: StereoRig, model: NeedleModel, T_ee_needle: NDArray[np.
         in_view = in_front & (uv[:, 0] >= 0.0) & (uv[:, 0] <= cam.width - 1) & (uv[:, 1] >= 0.0) \
             & (uv[:, 1] <= cam.height - 1)
         out.append(CameraPrediction(uv, cov, area, 0.5 * l_hi + width, in_view,
-                                    np.maximum(l_lo, width) * width, np.maximum(l_hi, width) * width))
+                                    np.maximum(l_lo, width) * width, np.maximum(l_hi, width) * width,
+                                    uve[0], np.stack([l_lo, l_hi], axis=1)))
     return out[0], out[1]

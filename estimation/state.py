@@ -214,6 +214,15 @@ class TrackerCounters:
     flips_gated: int = 0
     # ... and the times such evidence persisted for `filter.flip_persistence_frames` frames: re-initialised on it.
     flips_accepted: int = 0
+    # Faults (docs/estimation.md, "Bad input and faults"): frames not searched because an image was blown
+    # out or too dark to segment (`estimation.exposure`; the filter coasts) ...
+    frames_overexposed: int = 0
+    frames_underexposed: int = 0
+    # ... and tracking frames whose prediction put fewer than 2 marker views inside the images (the needle
+    # left the view: nothing to measure, the filter coasts, then goes LOST).
+    needle_out_of_view: int = 0
+    # Partly covered marker views whose centroid was corrected from their visible end (`estimation.partial`).
+    views_partial_corrected: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -75,12 +75,12 @@ def _pts(uv: NDArray[np.float64]) -> NDArray[np.int32]:
 
 
 def _draw_needle(img: NDArray[np.uint8], camera: CameraIntrinsics, T_cam_needle: NDArray[np.float64],
-                 model: NeedleModel, n_arc: int) -> None:
+                 model: NeedleModel, n_arc: int, markers: bool = True) -> None:
     p_arc = frames.apply(T_cam_needle, model.arc_points(n_arc))
     uv = camera.project(p_arc)
     thick = max(1, round(camera.fx * model.wire_diameter / float(np.mean(p_arc[:, 2]))))
     cv2.polylines(img, [_pts(uv)], False, WIRE_BGR, thick, cv2.LINE_AA, _SHIFT)
-    for m in range(3):
+    for m in range(3 if markers else 0):  # markers False: a plain wire (the markerless mode)
         a0, a1 = model.band_angles(m)
         if model.band_diameter > 0.0:
             # A sleeve: a straight tube centred on the arc at the marker (its ends just outside the arc),
@@ -124,13 +124,13 @@ def render_view(camera: CameraIntrinsics, T_cam_ee: NDArray[np.float64], model: 
                 T_ee_needle: NDArray[np.float64], background: NDArray[np.uint8], *,
                 occluders: tuple[Capsule, ...] = (), blobs: tuple[Blob, ...] = (), right: bool = False,
                 noise_sigma: float = 2.0, rng: np.random.Generator | None = None,
-                n_arc: int = 120) -> NDArray[np.uint8]:
+                n_arc: int = 120, markers: bool = True) -> NDArray[np.uint8]:
     """One camera's image: background, blobs, needle, tools, then Gaussian noise `noise_sigma` [grey levels]."""
     img = background.copy()
     for b in blobs:
         if (b.right if right else b.left):
             _draw_blob(img, camera, b, T_cam_ee)
-    _draw_needle(img, camera, T_cam_ee @ T_ee_needle, model, n_arc)
+    _draw_needle(img, camera, T_cam_ee @ T_ee_needle, model, n_arc, markers)
     for c in occluders:
         _draw_capsule(img, camera, c, T_cam_ee)
     if noise_sigma > 0.0:
@@ -143,13 +143,15 @@ def render_view(camera: CameraIntrinsics, T_cam_ee: NDArray[np.float64], model: 
 def render_stereo(rig: StereoRig, model: NeedleModel, T_ee_needle: NDArray[np.float64],
                   backgrounds: tuple[NDArray[np.uint8], NDArray[np.uint8]], *, occluders: tuple[Capsule, ...] = (),
                   blobs: tuple[Blob, ...] = (), noise_sigma: float = 2.0,
-                  rng: np.random.Generator | None = None) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
-    """Left and right images of the needle at `T_ee_needle` seen by `rig` (BGR uint8)."""
+                  rng: np.random.Generator | None = None,
+                  markers: bool = True) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+    """Left and right images of the needle at `T_ee_needle` seen by `rig` (BGR uint8); `markers` False
+    draws the plain wire (no bands)."""
     g = rng if rng is not None else np.random.default_rng()
     left = render_view(rig.left, np.eye(4), model, T_ee_needle, backgrounds[0], occluders=occluders, blobs=blobs,
-                       noise_sigma=noise_sigma, rng=g)
+                       noise_sigma=noise_sigma, rng=g, markers=markers)
     right = render_view(rig.right, np.asarray(rig.T_er_ee), model, T_ee_needle, backgrounds[1], occluders=occluders,
-                        blobs=blobs, right=True, noise_sigma=noise_sigma, rng=g)
+                        blobs=blobs, right=True, noise_sigma=noise_sigma, rng=g, markers=markers)
     return left, right
 
 

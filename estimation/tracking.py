@@ -39,6 +39,7 @@ from estimation.errors import DegenerateGeometry, InvalidInput
 from estimation.markers import MarkerDetector, Roi, merge_rois
 from estimation.measurement import alternative_starts
 from estimation.needle import NeedleModel, NeedlePoseFit, estimate_pose
+from estimation.partial import correct_partial, green_mask
 from estimation.prediction import (
     CameraPrediction,
     FrameObservations,
@@ -58,6 +59,11 @@ from planner.errors import ConfigError
 # Cost given to a forbidden (out-of-gate) assignment; any real squared Mahalanobis distance that passes
 # the gate is far below it.
 _FORBIDDEN = 1e9
+
+# With ``tracker.partial_correction``, blobs below this fraction of the predicted area are checked for a
+# cut end, SEEN ones too: a band 40 % covered still passes partial_area_ratio (0.5) with its centroid
+# ~5-7 px off (synthetic renders, tests/estimation/test_partial.py); an uncut one is left as it is.
+PARTIAL_CHECK_RATIO = 0.9
 
 # At most this many chord-consistent candidate triples are compared by reprojection at initialisation
 # (each costs ~6 refinements, ~1 ms).
@@ -94,7 +100,7 @@ class MarkerTracker:
         size = self.rig.size
         images = (as_image(left, "left", size), as_image(right, "right", size))
         blobs = [self.detector.detect(images[ci], self.search_windows(prediction[ci])) for ci in range(2)]
-        return self.associate(blobs[0], blobs[1], prediction)
+        return self.associate(blobs[0], blobs[1], prediction, images if self.config.partial_correction else None)
 
     def search_windows(self, pred: CameraPrediction) -> list[Roi]:
         """Non-overlapping windows (x0, y0, x1, y1) [px] around the predicted markers of one image."""
@@ -114,8 +120,11 @@ class MarkerTracker:
         return np.minimum(self.config.gate_sigma * np.sqrt(lam), self.config.gate_max_px)
 
     def associate(self, left: list[MarkerDetection], right: list[MarkerDetection],
-                  prediction: tuple[CameraPrediction, CameraPrediction]) -> FrameObservations:
-        """Assign detected blobs (from any detector, in captured-image pixels) to the predicted markers."""
+                  prediction: tuple[CameraPrediction, CameraPrediction],
+                  images: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None) -> FrameObservations:
+        """Assign detected blobs (from any detector, in captured-image pixels) to the predicted markers.
+        With `images` (``tracker.partial_correction``), PARTIAL views are corrected where determined
+        (`estimation.partial`)."""
         ev: Counter[str] = Counter()
         cams = (self.rig.left, self.rig.right)
         statuses: list[list[ViewStatus]] = [[ViewStatus.HIDDEN] * 3, [ViewStatus.HIDDEN] * 3]
@@ -123,6 +132,8 @@ class MarkerTracker:
         m2s = np.zeros((2, 3))
         for ci, blobs in enumerate((left, right)):
             statuses[ci], dets[ci], m2s[ci] = self._associate(blobs, prediction[ci], ev)
+            if images is not None:
+                self._correct_partial(images[ci], prediction[ci], statuses[ci], dets[ci], ev)
         uv_ideal = np.zeros((2, 3, 2))
         for ci in range(2):
             idx = [i for i in range(3) if dets[ci][i] is not None]
@@ -140,6 +151,27 @@ class MarkerTracker:
                     ev["epipolar_rejections"] += 1
         obs, pts = self._assemble(dets, statuses, uv_ideal, ev)
         return FrameObservations(obs, pts, None, ev)
+
+    def _correct_partial(self, image: NDArray[np.uint8], pred: CameraPrediction, statuses: list[ViewStatus],
+                         dets: list[MarkerDetection | None], ev: Counter[str]) -> None:
+        """Replace each small blob's centroid (PARTIAL, or SEEN below `PARTIAL_CHECK_RATIO` of the predicted
+        area) by its band's centre where a cut end determines it (`estimation.partial`): then SEEN."""
+        h, w = image.shape[:2]
+        det_ = self.detector
+        for i in range(3):
+            b = dets[i]
+            if b is None or b.flags & DetectionFlag.IMAGE_BORDER or statuses[i] not in (
+                    ViewStatus.PARTIAL, ViewStatus.SEEN) or b.area >= PARTIAL_CHECK_RATIO * pred.area_lo[i]:
+                continue
+            bx, by, bw, bh = b.bbox
+            x0, y0, x1, y1 = max(0, bx), max(0, by), min(w, bx + bw), min(h, by + bh)
+            mask = green_mask((det_.code, det_.lo, det_.hi), image, (x0, y0, x1, y1))
+            fix = correct_partial(mask, x0, y0, b, pred, i, (self.config.gate_min_px / self.config.gate_sigma) ** 2)
+            if fix is None or fix.sigma_px > self.config.partial_max_sigma_px:
+                continue
+            dets[i] = MarkerDetection(fix.u, fix.v, b.area, b.bbox, b.flags)
+            statuses[i] = ViewStatus.SEEN
+            ev["views_partial_corrected"] += 1
 
     def _associate(self, blobs: list[MarkerDetection], pred: CameraPrediction,
                    ev: Counter[str]) -> tuple[list[ViewStatus], list[MarkerDetection | None], NDArray[np.float64]]:

@@ -108,14 +108,15 @@ def _to_raw(camera: CameraIntrinsics, uv_ideal: NDArray[np.float64]) -> NDArray[
 
 
 @functools.lru_cache(maxsize=8)
-def sample_angles(model: NeedleModel, n: int, margin: float) -> NDArray[np.float64]:
+def sample_angles(model: NeedleModel, n: int, margin: float, bands: bool = True) -> NDArray[np.float64]:
     """Needle-frame arc angles [rad] of the usable centre-line samples: `n` evenly spread from end to end,
-    less those within `margin` [m] of a band or of an end of the wire."""
+    less those within `margin` [m] of an end of the wire or (if `bands`: a needle with painted markers)
+    of a band."""
     a0, a1 = model.end_angles
     theta = np.linspace(a0, a1, n)
     dm = margin / model.radius
     keep = (theta >= a0 + dm) & (theta <= a1 - dm)
-    for k in range(3):
+    for k in range(3 if bands else 0):
         b0, b1 = model.band_angles(k)
         keep &= (theta < b0 - dm) | (theta > b1 + dm)
     out = theta[keep]
@@ -132,11 +133,11 @@ class WireObservations:
     """
 
     def __init__(self, rig: StereoRig, model: NeedleModel, evidence: tuple[WireEvidence, WireEvidence],
-                 config: WireConfig, pixel_sigma: float) -> None:
+                 config: WireConfig, pixel_sigma: float, bands: bool = True) -> None:
         self.rig = rig
         self.config = config
         self.evidence = evidence
-        self.theta = sample_angles(model, config.samples, config.band_margin)
+        self.theta = sample_angles(model, config.samples, config.band_margin, bands)  # bands: False = markerless
         t = self.theta
         self.Q = model.points_at(t)  # centre-line points in the needle frame (m, 3)
         self.D = np.stack([-np.sin(t), np.cos(t), np.zeros_like(t)], axis=1)  # unit tangents
@@ -285,7 +286,7 @@ class WireObservations:
 
 def wire_observations(rig: StereoRig, model: NeedleModel, images: tuple[NDArray[np.uint8], NDArray[np.uint8]],
                       T_ee_needle: NDArray[np.float64], config: WireConfig, pixel_sigma: float,
-                      colour_order: str = "bgr") -> WireObservations:
+                      colour_order: str = "bgr", bands: bool = True) -> WireObservations:
     """The wire's observations of one stereo pair, with its evidence computed only in a window around
     the needle's projection at `T_ee_needle` (the prediction or the starting pose)."""
     arc = frames.apply(T_ee_needle, model.arc_points(24))
@@ -293,4 +294,4 @@ def wire_observations(rig: StereoRig, model: NeedleModel, images: tuple[NDArray[
     ev = []
     for img, cam, uv in ((images[0], rig.left, uvl), (images[1], rig.right, uvr)):
         ev.append(WireEvidence(img, evidence_window(cam, uv, config.search_px), config, colour_order))
-    return WireObservations(rig, model, (ev[0], ev[1]), config, pixel_sigma)
+    return WireObservations(rig, model, (ev[0], ev[1]), config, pixel_sigma, bands)

@@ -12,6 +12,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -33,6 +37,15 @@ from planner.errors import ConfigError
 REMEASURE_TOLERANCE_M = 5e-6
 REMEASURE_TOLERANCE_RAD = 5e-4
 MAX_REMEASURES = 4
+
+# While tracking (`WireFeature.fuse`; docs/estimation.md, "Speed"), the wire is searched +- 8 px instead of
+# wire.search_px (12: sized for a start 15 deg off): the prior's projected arc is within ~2-3 px (its
+# predicted marker sigma) and a 4 px wide wire needs 2-3 px either side; on the FOLLOW render sequence this
+# also measured slightly better (0.22 vs 0.25 mm, 1.19 vs 1.25 deg mean). The iterated update stops at
+# 10 um / 10 urad (0.05 px at 120 mm, ~1/20 of one frame's error) instead of 0.1 um: it converges
+# linearly (x10-30 a step), so this saves 1-2 of its 5-6 evaluations; same errors to 3 digits there.
+TRACKING_SEARCH_PX = 8
+TRACKING_IEKF_TOLERANCE = 1e-5
 
 
 class JointObservations:
@@ -73,6 +86,21 @@ def _fit_frozen(obs: JointObservations, T0: NDArray[np.float64], sigma_px: float
     finally:
         obs.wire.thaw()
     return ref
+
+
+# The mirror start is tried only this close to face-on [deg]. The mirror's normal is 2x the tilt away from
+# the true one: beyond 45 deg of tilt it is more than 90 deg off, a flip that the markers' triangle already
+# rules out (docs/estimation.md, "Markers plus wire"). Near edge-on the mirror is the needle turned over,
+# and the wire's silhouette (a line there) cannot tell them apart: on the 90 deg render the mirror won
+# and the normal came out 133 deg off.
+MIRROR_MAX_TILT_DEG = 45.0
+
+
+def tilt_from_line_of_sight_deg(T_ee_needle: NDArray[np.float64]) -> float:
+    """The angle between the needle plane's normal and the line of sight to its centre [deg], 0 = face-on."""
+    c = T_ee_needle[:3, 3]
+    cos = abs(float(T_ee_needle[:3, 2] @ c)) / float(np.linalg.norm(c))
+    return math.degrees(math.acos(min(1.0, cos)))
 
 
 def refine_with_wire(markers: PoseObservations, wire: WireObservations, T_start: NDArray[np.float64], *,
@@ -116,13 +144,12 @@ class WireFeature:
 
     @classmethod
     def for_config(cls, rig: StereoRig, model: NeedleModel, config: EstimationConfig) -> WireFeature | None:
-        """The wire feature of `config`; None for ``features: markers``. Raises `ConfigError` for
-        ``features: wire`` (the markerless mode is not built yet)."""
-        if config.features == "markers":
+        """The wire feature of `config`; None for ``features: markers`` and ``wire`` (the markerless mode
+        has its own step, `estimation.wire_track.MarkerlessStep`)."""
+        if config.features in ("markers", "wire"):
             return None
-        if config.features == "wire" or config.wire is None:
-            raise ConfigError("features", config.features, "'markers' or 'markers+wire' (the markerless 'wire' "
-                              "mode is not implemented yet)")
+        if config.wire is None:
+            raise ConfigError("wire", None, "a 'wire' section for features: markers+wire")
         return cls(rig, model, config.wire, config.tracker.pixel_sigma, config.detector.colour_order,
                    config.tracker.max_iterations)
 
@@ -137,6 +164,10 @@ class WireFeature:
         return JointObservations(markers, self.observations(images, T_ee_needle),
                                  self.pixel_sigma / self.config.marker_sigma_px)
 
+    @functools.cached_property
+    def _tracking_config(self) -> WireConfig:
+        return dataclasses.replace(self.config, search_px=min(self.config.search_px, TRACKING_SEARCH_PX))
+
     def fuse(self, kf: NeedleKalmanFilter, markers: PoseObservations,
              images: tuple[NDArray[np.uint8], NDArray[np.uint8]]) -> tuple[bool, float, float]:
         """Fuse the markers and the wire into `kf` (iterated EKF, `NeedleKalmanFilter.update_pixels`).
@@ -147,9 +178,13 @@ class WireFeature:
         wire (the wire's samples have their own robust weights and truncation instead).
         """
         T0 = kf.pose
-        joint = self.joint(markers, images, T0)
+        # Tracking: the narrower wire search and the looser stop of `TRACKING_SEARCH_PX` / `TRACKING_IEKF_TOLERANCE`.
+        joint = JointObservations(markers, wire_observations(self.rig, self.model, images, T0, self._tracking_config,
+                                                             self.pixel_sigma, self.colour_order),
+                                  self.pixel_sigma / self.config.marker_sigma_px)
         joint.wire.freeze(T0[:3, :3], T0[:3, 3])  # measured once at the prior, like the markers
-        accepted, d2, chi2_joint = kf.update_pixels(joint, self.pixel_sigma)  # type: ignore[arg-type]
+        accepted, d2, chi2_joint = kf.update_pixels(joint, self.pixel_sigma,  # type: ignore[arg-type]
+                                                    tolerance=TRACKING_IEKF_TOLERANCE)
         if not accepted:
             return accepted, d2, chi2_joint
         T = kf.pose
@@ -162,10 +197,12 @@ class WireFeature:
         """The markers' measurement refined jointly with the wire, from it and from its mirror
         (`refine_with_wire`); the markers' own if the joint fit fails or is not well determined."""
         markers = PoseObservations.from_points(self.rig, self.model, points)
-        wire = self.observations(images, measurement.T_ee_needle)
+        T = measurement.T_ee_needle
+        wire = self.observations(images, T)
         try:
-            ref = refine_with_wire(markers, wire, measurement.T_ee_needle, sigma_px=self.pixel_sigma,
-                                   max_iterations=self.max_iterations, marker_sigma_px=self.config.marker_sigma_px)
+            ref = refine_with_wire(markers, wire, T, sigma_px=self.pixel_sigma, max_iterations=self.max_iterations,
+                                   marker_sigma_px=self.config.marker_sigma_px,
+                                   try_mirror=tilt_from_line_of_sight_deg(T) < MIRROR_MAX_TILT_DEG)
         except InvalidInput:
             return measurement
         if not ref.well_determined or ref.covariance is None:

@@ -11,19 +11,21 @@
   (``no_measurement``: the filter coasts). An update that reverses the needle against the prediction is
   undone (``flips_gated``, `estimation.flips`, with ``filter.flip_gate``); if that persists, the track is
   dropped for a fresh search (``flips_accepted``).
-- No stillness batch: the still flag stays False (the markers' image-motion test has no markers here);
-  the filter's pose is the estimate. The marker observations are reported UNKNOWN.
+- Stillness (`_still_now`: the filtered centre's spread over the dwell window, with the markers'
+  speed thresholds; the task plans only on a still needle). No still-pose batch: the filter's pose is the
+  estimate. The marker observations are reported UNKNOWN.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from estimation.camera import StereoRig
-from estimation.config import EstimationConfig
+from estimation.config import EstimationConfig, StillnessConfig
 from estimation.flips import FlipVerdict
 from estimation.needle import NeedleModel
 from estimation.state import (
@@ -45,8 +47,11 @@ _UNSEEN = tuple(MarkerObservation(m, None, None, ViewStatus.UNKNOWN, ViewStatus.
 class MarkerlessStep:
     """One frame of the markerless mode on `pipeline`'s filter, flip gates and counters."""
 
-    def __init__(self, initialiser: WireInitialiser) -> None:
+    def __init__(self, initialiser: WireInitialiser, stillness: StillnessConfig | None = None) -> None:
         self.initialiser = initialiser
+        self.stillness = stillness
+        self._poses: deque[tuple[float, NDArray[np.float64]]] = deque()  # (t, centre) of tracked frames
+        self._still = False
 
     @classmethod
     def for_config(cls, rig: StereoRig, model: NeedleModel, config: EstimationConfig) -> MarkerlessStep | None:
@@ -54,7 +59,30 @@ class MarkerlessStep:
         if config.features != "wire" or config.wire is None:
             return None
         return cls(WireInitialiser(rig, model, config.wire, config.tracker, config.tracker.pixel_sigma,
-                                   config.detector.colour_order))
+                                   config.detector.colour_order), config.stillness)
+
+    def _still_now(self, t: float, status: TrackStatus, c: NDArray[np.float64]) -> bool:
+        """Stillness without markers, with the markers' thresholds (``stillness.speed_enter`` / ``_exit``
+        over ``dwell``): still when the filtered centre stayed within ``speed_enter * dwell`` (0.4 mm) of
+        its mean over the last ``dwell`` of tracked frames, moving again beyond ``speed_exit * dwell``.
+        Not calibrated on its own noise yet (the marker test's is in configs/estimation.yaml)."""
+        cfg = self.stillness
+        if cfg is None or status is not TrackStatus.TRACKING:
+            self._poses.clear()
+            self._still = False
+            return False
+        self._poses.append((t, c.copy()))
+        while self._poses and t - self._poses[0][0] > cfg.dwell + 1e-9:
+            self._poses.popleft()
+        span = t - self._poses[0][0]
+        if span < cfg.dwell - 0.05:  # a window one frame short of the dwell still counts (25 Hz)
+            self._still = False
+            return False
+        pts = np.array([p for _, p in self._poses])
+        spread = float(np.max(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
+        limit = (cfg.speed_exit if self._still else cfg.speed_enter) * cfg.dwell
+        self._still = spread <= limit
+        return self._still
 
     def process(self, pipe: NeedlePipeline, images: tuple[NDArray[np.uint8], NDArray[np.uint8]],
                 t: float) -> NeedleEstimate:
@@ -71,10 +99,12 @@ class MarkerlessStep:
         if status is TrackStatus.COASTING:
             c["coasting_frames"] += 1
         if status is TrackStatus.LOST:
+            self._still_now(t, status, np.zeros(3))
             return NeedleEstimate(t, status, False, None, None, None, None, None, _UNSEEN, update, 0, pipe.counters)
         T = kf.pose
         T_rc = None if pipe.T_rc_ee is None else pipe.T_rc_ee @ T
-        return NeedleEstimate(t, status, False, T, T_rc, kf.pose_covariance, kf.velocity, kf.angular_velocity,
+        still = self._still_now(t, status, T[:3, 3])
+        return NeedleEstimate(t, status, still, T, T_rc, kf.pose_covariance, kf.velocity, kf.angular_velocity,
                               _UNSEEN, update, 0, pipe.counters, kf.covariance, kf.process_noise)
 
     def _initialise(self, pipe: NeedlePipeline, images: tuple[NDArray[np.uint8], NDArray[np.uint8]],

@@ -40,7 +40,7 @@ from experiments.render_sequences import MarkerVisibility, Scenario, render_sequ
 from experiments.results import ENVIRONMENT_FILE, SUMMARY_FILE, write_config, write_json
 from experiments.runner import RunOptions
 from experiments.stats import printable
-from experiments.trial.sim import sim_config_for
+from experiments.trial.sim import painted_for, sim_config_for
 from planner.errors import ConfigError
 from planner.schema import Bool, Float, Int, Str, config_dataclass, deep_merge, read_yaml, validate
 from sim_bridge.config import SimConfig
@@ -185,7 +185,8 @@ def run(cfg: EstimationAccuracyConfig, out: Path, options: RunOptions) -> dict[s
     """The job (module docstring). Runs in this process (`options` has no effect: ~20 sequences, minutes)."""
     del options
     model = NeedleModel.from_yaml()
-    sim_cfg = sim_config_for(model, cfg.sim_config)  # the painted needle must be the estimator's
+    # The painted needle must be the estimator's; markerless (`wire`): the bands are not painted.
+    sim_cfg = painted_for(sim_config_for(model, cfg.sim_config), cfg.needle_features)
     est_cfg = estimation_config(cfg)
     out.mkdir(parents=True, exist_ok=True)
     write_config(out, as_dict(cfg))

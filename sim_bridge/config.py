@@ -163,6 +163,10 @@ class MarkerConfig:
     diameter: Positive  # [m]
     rgba: Rgba
     emission: Fraction  # [-] MuJoCo material emission (painted markers look saturated)
+    # False: the needle is plain steel wire, for the markerless estimator (issue 14, ``features: wire``).
+    # The band geoms are still built (their names stay valid for the occlusion fault and the segmentation
+    # counts) but in a geom group that is never drawn (`sim_bridge.needle.needle_body`).
+    painted: Bool = True
 
     def __post_init__(self) -> None:
         fr = self.arc_fractions_from_tip

@@ -101,6 +101,10 @@ def needle_body(cfg: NeedleConfig, contact: ContactConfig, geometry: NeedleGeome
                       fromto=_fmt(np.r_[a, b]), density=_fmt([cfg.density]), material="needle_steel",
                       group="0", **wire_contact)
     half = 0.5 * cfg.markers.length / cfg.radius  # half the marker's arc angle [rad]
+    # Unpainted (`MarkerConfig.painted` false): group 3 is never rendered (`rendering.VISIBLE_GEOM_GROUPS`),
+    # so the wire is plain steel, while the geoms' names stay for the occlusion fault and segmentation.
+    look = ({"material": "needle_marker", "group": "1"} if cfg.markers.painted
+            else {"group": "3", "rgba": "0 0 0 0"})
     for name, f in zip(MARKER_GEOMS, cfg.markers.arc_fractions_from_tip, strict=True):
         # A short straight sleeve, tangent to the arc at the marker point (its midpoint lies exactly on the
         # wire's centre line, so `NeedleGeometry.marker_points` is the true centre): visual only.
@@ -109,8 +113,7 @@ def needle_body(cfg: NeedleConfig, contact: ContactConfig, geometry: NeedleGeome
         p0 = r * np.array([math.cos(a0 - half), math.sin(a0 - half), 0.0])
         p1 = r * np.array([math.cos(a0 + half), math.sin(a0 + half), 0.0])
         ET.SubElement(body, "geom", name=name, type="cylinder", size=_fmt([0.5 * cfg.markers.diameter]),
-                      fromto=_fmt(np.r_[p0, p1]), material="needle_marker", group="1", contype="0",
-                      conaffinity="0", mass="0")
+                      fromto=_fmt(np.r_[p0, p1]), contype="0", conaffinity="0", mass="0", **look)
     return body
 
 

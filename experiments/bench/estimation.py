@@ -11,7 +11,7 @@ asserted by tests/estimation/test_pipeline.py.)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -180,3 +180,54 @@ def kf_item(seed: int, n_inputs: int) -> Item:
 
     item.call = call
     return item
+
+
+# The rendered scene of `rendered_perception_items`: estimation_accuracy.yaml's `follow_wander` (FOLLOW: the
+# assistant's 5 mm / 0.05 rad wander at up to 0.5 Hz, 120 mm away, 20 deg from face-on) on sim_gap.yaml.
+RENDER_SIM_CONFIG = "sim_gap.yaml"
+RENDER_EPISODE_SEED = 0
+
+
+@lru_cache(maxsize=2)
+def mujoco_sequence(n_frames: int) -> tuple[StereoRig, tuple[tuple[NDArray[np.uint8], NDArray[np.uint8], float], ...]]:
+    """`n_frames` streamed MuJoCo stereo pairs (RGB) of the FOLLOW scene and the sim's true rig (a shortcut
+    for timing: the calibrated rig costs the same per frame)."""
+    from experiments.estimation_accuracy import true_rig
+    from experiments.render_sequences import Scenario, render_sequence
+    from sim_bridge.config import load_sim_config
+    from sim_bridge.world import SimWorld
+
+    sim_cfg = load_sim_config(RENDER_SIM_CONFIG)
+    sc = Scenario(name="follow_wander", kind="follow", depth_m=0.12, tilt_deg=20.0,
+                  duration_s=(n_frames + 2) / RATE_HZ)
+    with SimWorld(sim_cfg) as world:
+        seq = tuple((f.left, f.right, f.t) for f in render_sequence(world, sc, RENDER_EPISODE_SEED))
+    return true_rig(sim_cfg), seq[:n_frames]
+
+
+def rendered_perception_items(n_frames: int) -> list[Item]:
+    """Stereo pair -> filtered needle estimate on MuJoCo renders (640x480, sim_gap.yaml's noise, drops and
+    latency), with ``features: markers`` and ``features: markers+wire`` (issue 14: markers+wire <= 5 ms
+    median, 15 ms p99). Like `perception_items`, frame by frame from the first (full-image
+    initialisation) frame on, no warm-up. Count: 1 per frame with a pose (TRACKING or COASTING), -1 if LOST."""
+    from estimation.pipeline import NeedlePipeline
+    from estimation.state import TrackStatus
+
+    rig, seq = mujoco_sequence(n_frames)
+    base = EstimationConfig.from_yaml()
+    items = []
+    for features, name in (("markers", "perception_markers_640x480"),
+                           ("markers+wire", "perception_markers_wire_640x480")):
+        config = replace(base, features=features, detector=replace(base.detector, colour_order="rgb"))
+        pipe = NeedlePipeline(rig, NeedleModel.from_yaml(), config)
+        item = Item(name, f"MuJoCo stereo pair -> filtered needle estimate, 640x480, features: {features}", no_call,
+                    unit="ms", count_name="frames_with_pose", max_n=len(seq), warmup_n=0)
+
+        def call(i: int, pipe: NeedlePipeline = pipe, item: Item = item) -> None:
+            left, right, t = seq[i % len(seq)]
+            est = pipe.process(left, right, t)
+            item.counts.append(-1 if est.status is TrackStatus.LOST else 1)
+
+        item.call = call
+        items.append(item)
+    return items

@@ -12,7 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from experiments.bench.estimation import detection_item, kf_item, perception_items, triangulation_item
+from experiments.bench.estimation import (
+    detection_item,
+    kf_item,
+    perception_items,
+    rendered_perception_items,
+    triangulation_item,
+)
 from experiments.bench.grasp import grasp_items
 from experiments.bench.item import Item
 from experiments.bench.kinematics import kinematics_items
@@ -73,6 +79,8 @@ GROUPS = (
     Group(("control_step",), lambda r: [control_step_item(r.psm, r.repeats)]),
     Group(("grasp_plan",), lambda r: grasp_items(r.seed, QUICK_GRASP_CASES if r.quick else FULL_GRASP_CASES)),
     Group(("perception_640x480", "perception_1280x1024"), lambda r: perception_items(r.seed, r.n_frames)),
+    Group(("perception_markers_640x480", "perception_markers_wire_640x480"),
+          lambda r: rendered_perception_items(r.n_frames)),
     Group(("marker_detection_640x480", "triangulation_3pts", "kf_step"),
           lambda r: [detection_item(r.seed, r.n_frames), triangulation_item(r.seed, r.n_inputs),
                      kf_item(r.seed, r.repeats)]),

@@ -46,5 +46,6 @@ class TrialConfig:
     # Compute latency on the sim clock (experiments/trial/compute.py); off by default: today's records.
     compute: ComputeConfig = Field(default_factory=ComputeConfig)
     # What the estimator fits (estimation.config.EstimationConfig.features, docs/estimation.md): the three
-    # bands alone, or the bands and the wire's image. Default "markers": the shipped results are of it.
-    needle_features: Literal["markers", "markers+wire"] = "markers"
+    # bands alone, the bands and the wire's image, or the wire alone (then the sim paints no bands).
+    # Default "markers": the shipped results are of it.
+    needle_features: Literal["markers", "markers+wire", "wire"] = "markers"

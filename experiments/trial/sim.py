@@ -7,6 +7,7 @@ are checked to agree before any world is built.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from estimation.needle import NeedleModel
@@ -63,9 +64,21 @@ def sim_config_for(model: NeedleModel, path: str) -> SimConfig:
     return cfg
 
 
+def painted_for(sim_cfg: SimConfig, needle_features: str) -> SimConfig:
+    """`sim_cfg` with its bands painted, or not for the markerless ``needle_features: wire`` (the band
+    geoms stay, undrawn, so occlusion faults and segmentation counts keep their names)."""
+    markers = sim_cfg.needle.markers
+    painted = needle_features != "wire"
+    if markers.painted == painted:
+        return sim_cfg
+    return dataclasses.replace(sim_cfg, needle=dataclasses.replace(
+        sim_cfg.needle, markers=dataclasses.replace(markers, painted=painted)))
+
+
 def prepare_sim(cfg: TrialConfig) -> SimConfig:
-    """The sim config of `cfg`, checked against the estimator's needle and the servo's control rate."""
-    sim_cfg = sim_config_for(NeedleModel.from_yaml(), cfg.sim_config)
+    """The sim config of `cfg`, checked against the estimator's needle and the servo's control rate, its
+    bands painted or not as `cfg.needle_features` asks."""
+    sim_cfg = painted_for(sim_config_for(NeedleModel.from_yaml(), cfg.sim_config), cfg.needle_features)
     if not math.isclose(cfg.servo.control_rate_hz, sim_cfg.physics.control_rate):
         raise ConfigError("servo.control_rate_hz", cfg.servo.control_rate_hz,
                           f"the simulator's control rate ({sim_cfg.physics.control_rate:g} Hz, {cfg.sim_config})")

@@ -185,9 +185,10 @@ def test_features_default_to_markers_and_wire_needs_its_section(config):
         dataclasses.replace(config, features="markers+wire", wire=None)
 
 
-def test_the_markerless_mode_is_refused_for_now(rig, model, config):
-    with pytest.raises(ConfigError, match="not implemented"):
-        NeedlePipeline(rig, model, dataclasses.replace(config, features="wire"))
+def test_the_markerless_mode_has_its_own_step(rig, model, config):
+    pipe = NeedlePipeline(rig, model, dataclasses.replace(config, features="wire", wire=config.wire))
+    assert pipe.wire is None
+    assert pipe.markerless is not None
 
 
 def test_pipeline_with_the_wire_tracks_a_still_tilted_needle(rig, model, config, images):

@@ -5,6 +5,7 @@ against lost the wire on every calibrated rig (issue 14)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from estimation.camera import CameraIntrinsics
 from estimation.wire import _to_raw, evidence_window
@@ -33,3 +34,18 @@ def test_the_evidence_window_is_around_the_raw_pixels() -> None:
     assert y0 <= raw[:, 1].min()
     assert raw[:, 1].max() <= y1
     assert x1 - x0 < 200  # a window, not the whole image
+
+
+def test_tilt_from_the_line_of_sight_has_known_answers() -> None:
+    import math
+
+    from estimation.wire_fit import tilt_from_line_of_sight_deg
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.12]  # on the optical axis, normal along it: face-on
+    assert tilt_from_line_of_sight_deg(T) == 0.0
+    a = math.radians(60.0)
+    T[:3, :3] = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    assert tilt_from_line_of_sight_deg(T) == pytest.approx(60.0, abs=1e-9)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # turned over: still face-on (the angle ignores the sign)
+    assert tilt_from_line_of_sight_deg(T) == pytest.approx(0.0, abs=1e-9)

@@ -57,6 +57,16 @@ def test_needle_features_are_markers_by_default_and_checked() -> None:
         build(TrialConfig, {**read_yaml(TRIAL), "needle_features": "wire+magic"})
 
 
+def test_the_markerless_mode_paints_no_bands() -> None:
+    from experiments.trial.sim import painted_for, prepare_sim
+
+    cfg = build(TrialConfig, {**read_yaml(TRIAL), "needle_features": "wire"})
+    assert prepare_sim(cfg).needle.markers.painted is False
+    sim = prepare_sim(build(TrialConfig, read_yaml(TRIAL)))
+    assert sim.needle.markers.painted is True
+    assert painted_for(sim, "markers+wire") is sim  # unchanged: the same object
+
+
 def test_a_servo_rate_other_than_the_sims_is_refused(tmp_path: Path) -> None:
     assert main(["run", str(TRIAL), "--set", "servo.control_rate_hz=1000", "--out", str(tmp_path)]) == 2
 
