@@ -170,18 +170,26 @@ def scenario_sim_config(cfg: SimConfig, scenario: Scenario) -> SimConfig:
         cfg.grasper, hold_arc_fraction_from_tip=scenario.hold_fraction_from_tip))
 
 
-def _grasp_pose_world(world: SimWorld, fraction_from_tip: float) -> Array:
-    """Tip pose straddling the TRUE wire at `fraction_from_tip`: jaws along -normal (toward the needle from
-    the camera's side, where the port is: sim_default.yaml arm.T_world_rc), the wire along tip x."""
+def grasp_pose_world(world: SimWorld, fraction_from_tip: float, depth: float = GRASP_DEPTH_M,
+                     offset_world: Array | None = None, flip: bool = False) -> Array:
+    """Tip pose straddling the TRUE wire at `fraction_from_tip` (a scripted grasp on ground truth, for
+    staging scenes and tests): jaws along -normal (toward the needle from the camera's side, where the port
+    is: sim_default.yaml arm.T_world_rc), the wire along tip x (reversed if `flip`), `depth` [m] from the
+    jaw pivot along the jaws, moved by `offset_world` [m] if given."""
     gt = world.ground_truth
     geo = gt.needle_geometry
     T_wn = gt.T_world_needle()
     p = T_wn[:3, :3] @ geo.point(fraction_from_tip) + T_wn[:3, 3]
     t = T_wn[:3, :3] @ geo.tangent_toward_tip(fraction_from_tip)
     n = T_wn[:3, 2]
-    R = frame_from_z_x(-n, t)
-    assert R is not None  # the tangent is perpendicular to the normal
-    return transform(R, p + GRASP_DEPTH_M * n)
+    R = frame_from_z_x(-n, -t if flip else t)
+    if R is None:
+        raise InvalidEnvArgument("fraction_from_tip", fraction_from_tip, "a point of the arc (its tangent "
+                                 "is then perpendicular to the needle's normal)")
+    origin = p + depth * n
+    if offset_world is not None:
+        origin = origin + offset_world
+    return transform(R, origin)
 
 
 class _GraspScript:
@@ -191,7 +199,7 @@ class _GraspScript:
         self._arm = world.arm
         psm = PSM(world.params)
         T_rw = inverse(world.ground_truth.T_world_rc())
-        T_grasp = _grasp_pose_world(world, fraction_from_tip)
+        T_grasp = grasp_pose_world(world, fraction_from_tip)
         T_pre = T_grasp.copy()
         T_pre[:3, 3] -= PREGRASP_STANDOFF_M * T_grasp[:3, 2]
         q0 = self._arm.measured_js().position

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from planner.frames import frame_from_z_x, inverse, rotation_angle, transform
+from experiments.render_sequences import grasp_pose_world
+from planner.frames import inverse, rotation_angle
 from planner.kinematics import PSM
 from sim_bridge.world import SimWorld
 
@@ -29,23 +30,6 @@ def dls_ik(psm: PSM, T_rc_tip: np.ndarray, q0: np.ndarray, iters: int = 200) -> 
         q = np.clip(q, psm.lower, psm.upper)
     assert np.abs(e).max() < 1e-9, f"IK did not converge: {e}"
     return q
-
-
-def grasp_pose_world(world: SimWorld, fraction_from_tip: float, depth: float = 0.005,
-                     offset_world: np.ndarray | None = None, flip: bool = False) -> np.ndarray:
-    """Tip pose straddling the wire at `fraction_from_tip`: jaws along -needle normal, wire along tip x, the
-    wire `depth` [m] from the jaw pivot along the jaws."""
-    gt = world.ground_truth
-    geo = gt.needle_geometry
-    T_wn = gt.T_world_needle()
-    p = T_wn[:3, :3] @ geo.point(fraction_from_tip) + T_wn[:3, 3]
-    t = T_wn[:3, :3] @ geo.tangent_toward_tip(fraction_from_tip)
-    n = T_wn[:3, 2]
-    R = frame_from_z_x(-n, -t if flip else t)
-    origin = p + depth * n
-    if offset_world is not None:
-        origin = origin + offset_world
-    return transform(R, origin)
 
 
 def stream_line(world: SimWorld, psm: PSM, T_rc_ws0: np.ndarray, T_rc_ws1: np.ndarray, q_seed: np.ndarray,
