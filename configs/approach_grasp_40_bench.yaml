@@ -25,7 +25,7 @@ assistant:
   wander_amplitude_m: 0.005
   wander_angle_rad: 0.05
   wander_max_frequency_hz: 0.5
-needle_features: markers     # markers | markers+wire (issue 14, opt-in): what the estimator fits
+needle_features: markers     # markers | markers+wire | wire (default markers+wire): what the estimator fits
 compute:
   enabled: true                # perception, planning and control advance the sim clock (bench medians)
 servo:

@@ -99,8 +99,8 @@ estimation:
     # flips_accepted: the filter re-initialises on it). 8 frames = 0.32 s at 25 Hz: longer than the 0.2 s
     # (5-frame) marker occlusions of the robustness sweep, during which a wrong optimum may persist, and
     # shorter than the 0.5 s lost_timeout (12 frames), so a real reversal is taken before the track is LOST.
-    # Off (false) by default: today's behaviour until it is measured on the renders.
-    flip_gate: false
+    # On by default since issue 14 (measured on the renders: docs/estimation.md, "No flips").
+    flip_gate: true
     flip_persistence_frames: 8
   stillness:
     # Decided on the markers' image motion (estimation/stillness.py): over a 0.4 s window (10 frames at

@@ -273,8 +273,8 @@ class NeedlePipeline:
         if m is None:
             self._counts["flips_gated"] += 1
             return True
-        if self.wire is not None and self._images is not None:  # re-seed with the wire's evidence too
-            m = self.wire.refine_measurement(m, points, self._images)
+        if (wire := self._wire_at(m.T_ee_needle)) is not None and self._images is not None:  # re-seed with it too
+            m = wire.refine_measurement(m, points, self._images)
         kf.initialise(_require_time(kf.time), m.T_ee_needle, m.covariance)
         self.stillness.reset()
         self.batch.reset()
@@ -284,9 +284,17 @@ class NeedlePipeline:
 
     def _fuse(self, points: StereoPoints) -> tuple[bool, float, float]:
         obs = PoseObservations.from_points(self.rig, self.model, points)
-        if self.wire is not None and self._images is not None:
-            return self.wire.fuse(self.filter, obs, self._images)
+        if (wire := self._wire_at(self.filter.pose)) is not None and self._images is not None:
+            return wire.fuse(self.filter, obs, self._images)
         return self.filter.update_pixels(obs, self.config.tracker.pixel_sigma)
+
+    def _wire_at(self, T_ee_needle: NDArray[np.float64]) -> WireFeature | None:
+        """The wire feature if configured and the needle at `T_ee_needle` shows an arc; near edge-on the
+        markers are fitted alone (`WireFeature.sees_arc`), and the frame is counted (``wire_edge_on``)."""
+        if self.wire is None or self.wire.sees_arc(T_ee_needle):
+            return self.wire
+        self._counts["wire_edge_on"] += 1
+        return None
 
     def _reject(self, frame: FrameObservations, points: StereoPoints,
                 dropped: tuple[tuple[int, int], ...]) -> FrameObservations:
@@ -319,8 +327,8 @@ class NeedlePipeline:
             c["init_failures"] += 1
             return None
         m = best.measurement
-        if self.wire is not None and self._images is not None:  # the wire's ellipse sets the tilt and its sign
-            m = self.wire.refine_measurement(m, frame.points, self._images)
+        if (wire := self._wire_at(m.T_ee_needle)) is not None and self._images is not None:  # tilt and its sign
+            m = wire.refine_measurement(m, frame.points, self._images)
         if self._reacquiring and self.filter.initialised:  # a LOST track's prediction: no reversal of it
             verdict = self.flips.check(self.filter.pose, self.filter.pose_covariance[3:, 3:], m.T_ee_needle)
             if verdict is FlipVerdict.GATED:
@@ -357,7 +365,8 @@ class NeedlePipeline:
             if still and not was_still:
                 start = self.stillness.window_start
                 self.batch.keep_since(t if start is None else start)
-            if still and self.wire is None:  # the markers-only batch would discard the wire's evidence
+            # The markers-only batch would discard the wire's evidence, unless the wire shows no arc (edge-on).
+            if still and (self.wire is None or not self.wire.sees_arc(T)):
                 fit = self.batch.estimate(T)
                 if fit is not None and fit.chi2 > self.measurer.chi2_limit(fit.dof):
                     # One still pose does not explain the resting frames: the needle moved below the

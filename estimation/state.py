@@ -223,6 +223,9 @@ class TrackerCounters:
     needle_out_of_view: int = 0
     # Partly covered marker views whose centroid was corrected from their visible end (`estimation.partial`).
     views_partial_corrected: int = 0
+    # ``features: markers+wire`` frames whose needle was too near edge-on for its wire to show an arc
+    # (`estimation.wire_fit.MIN_SAGITTA_WIRE_WIDTHS`): the markers were fitted alone.
+    wire_edge_on: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

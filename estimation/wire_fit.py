@@ -96,6 +96,14 @@ def _fit_frozen(obs: JointObservations, T0: NDArray[np.float64], sigma_px: float
 MIRROR_MAX_TILT_DEG = 45.0
 
 
+# Beyond this the wire joins neither fit [-]: `WireFeature.sees_arc`. A half arc of radius R tilted by t from
+# face-on projects with a sagitta of R cos t; once that is under 3 wire widths (cos t < 3 d / R = 0.2 for the
+# 0.8 mm wire on the 12 mm arc: t > 78.5 deg, at any depth) the silhouette is a thick line, which fixes
+# neither the tilt nor its sign. Measured on the renders (docs/estimation.md): at 75 deg the wire still
+# helped (1.5 vs 2.0 mm), at 90 deg it coasted 91 % of frames, 2.3 deg / 3.0 mm against the bands' 0.5 / 2.5.
+MIN_SAGITTA_WIRE_WIDTHS = 3.0
+
+
 def tilt_from_line_of_sight_deg(T_ee_needle: NDArray[np.float64]) -> float:
     """The angle between the needle plane's normal and the line of sight to its centre [deg], 0 = face-on."""
     c = T_ee_needle[:3, 3]
@@ -152,6 +160,15 @@ class WireFeature:
             raise ConfigError("wire", None, "a 'wire' section for features: markers+wire")
         return cls(rig, model, config.wire, config.tracker.pixel_sigma, config.detector.colour_order,
                    config.tracker.max_iterations)
+
+    @functools.cached_property
+    def _min_cos_tilt(self) -> float:
+        return min(1.0, MIN_SAGITTA_WIRE_WIDTHS * self.model.wire_diameter / self.model.radius)
+
+    def sees_arc(self, T_ee_needle: NDArray[np.float64]) -> bool:
+        """Whether the needle at `T_ee_needle` is far enough from edge-on for its wire to show an arc
+        (`MIN_SAGITTA_WIRE_WIDTHS`); if not, the markers alone are fitted (counted, ``wire_edge_on``)."""
+        return math.cos(math.radians(tilt_from_line_of_sight_deg(T_ee_needle))) >= self._min_cos_tilt
 
     def observations(self, images: tuple[NDArray[np.uint8], NDArray[np.uint8]],
                      T_ee_needle: NDArray[np.float64]) -> WireObservations:

@@ -18,7 +18,7 @@ HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE
   on MEASURED estimates (TRACKING, not a COASTING prediction) before and after the lift.
 - A LOST estimate, or one older than `max_estimate_age_s`, makes the arm brake to rest at the
   acceleration limits and wait there; nothing is ever extrapolated from an old estimate.
-- With `latency_aware` (off by default), FOLLOW and PLAN use the estimate predicted from its capture time
+- With `latency_aware` (on by default), FOLLOW and PLAN use the estimate predicted from its capture time
   to the control tick (`NeedleEstimate.predicted_to`), and "older than" means older than the stream's
   measured latency by more than `freshness_margin_frames` frame periods (`servo.freshness`), never more
   than `max_prediction_s`. VERIFY still compares measured estimates at their capture times.

@@ -39,12 +39,12 @@ class TaskConfig:
     still_hold_s: Float = Field(0.5, ge=0.0, le=60.0)  # still flag must hold
     # An estimate older than this is stale: 3 frames at the paper's 25 Hz stream.
     max_estimate_age_s: Float = Field(0.12, ge=0.0, le=10.0)
-    # Latency-aware estimates (servo.freshness, docs/estimation.md#latency-aware-estimates). Off (false, the
-    # default): the fixed max_estimate_age_s above on the capture time, and the estimate used as captured,
-    # today's behaviour. On: every use of the pose is the estimate predicted to the control tick, and an
+    # Latency-aware estimates (servo.freshness, docs/estimation.md#latency-aware-estimates). On (the default
+    # since issue 14): every use of the pose is the estimate predicted to the control tick, and an
     # estimate is fresh while its age beyond the stream's measured latency (median of the last
-    # latency_window_frames deliveries) is at most freshness_margin_frames measured frame periods.
-    latency_aware: Bool = False
+    # latency_window_frames deliveries) is at most freshness_margin_frames measured frame periods. Off:
+    # the fixed max_estimate_age_s above on the capture time, and the estimate used as captured.
+    latency_aware: Bool = True
     # 2 frames: at today's 0.04 s latency and 25 Hz that is today's 0.12 s (0.04 + 2 x 0.04); one dropped
     # frame (5 % in sim_gap.yaml) still leaves the next on time, as today.
     freshness_margin_frames: Float = Field(2.0, ge=0.0, le=100.0)

@@ -47,5 +47,5 @@ class TrialConfig:
     compute: ComputeConfig = Field(default_factory=ComputeConfig)
     # What the estimator fits (estimation.config.EstimationConfig.features, docs/estimation.md): the three
     # bands alone, the bands and the wire's image, or the wire alone (then the sim paints no bands).
-    # Default "markers": the shipped results are of it.
-    needle_features: Literal["markers", "markers+wire", "wire"] = "markers"
+    # Default "markers+wire" since issue 14 (docs/estimation.md): the README's results name what they used.
+    needle_features: Literal["markers", "markers+wire", "wire"] = "markers+wire"

@@ -206,3 +206,35 @@ def test_pipeline_with_the_wire_tracks_a_still_tilted_needle(rig, model, config,
     assert est.covariance is not None
     assert max(errs) < 1.0
     assert np.linalg.norm(est.T_ee_needle[:3, 3] - T[:3, 3]) < 0.3e-3
+
+
+@pytest.mark.parametrize("depth", [0.10, 0.15])
+def test_the_wire_shows_an_arc_up_to_its_sagitta_limit(rig, model, config, depth):
+    from estimation.wire_fit import MIN_SAGITTA_WIRE_WIDTHS, WireFeature
+    feature = WireFeature.for_config(rig, model, dataclasses.replace(config, features="markers+wire"))
+    assert feature is not None
+    limit = np.degrees(np.arccos(MIN_SAGITTA_WIRE_WIDTHS * model.wire_diameter / model.radius))
+    assert 75.0 < limit < 85.0  # the renders: the wire helped at 75 deg, and hurt at 90 deg
+    # Tilted about the image's x axis, the needle centred on the optical axis: the tilt is exact.
+    at = [frames.transform(frames.so3_exp(np.array([np.radians(t), 0.0, 0.0])), np.array([0.0, 0.0, depth]))
+          for t in (0.0, limit - 0.5, limit + 0.5, 90.0)]
+    assert [feature.sees_arc(T) for T in at] == [True, True, False, False]
+
+
+def test_an_edge_on_needle_is_fitted_on_the_markers_alone(rig, model, config):
+    """Near edge-on the markers+wire pipeline is the markers-only one, to the last digit, and counts it."""
+    T = frames.transform(frames.so3_exp(np.array([np.radians(86.0), 0.0, 0.0])), np.array([0.002, -0.003, 0.12]))
+    plain = NeedlePipeline(rig, model, config)
+    wired = NeedlePipeline(rig, model, dataclasses.replace(config, features="markers+wire",
+                                                           wire=synthetic_wire(config)))
+    rng = np.random.default_rng(5)
+    bg = (tissue_background(640, 480, rng), tissue_background(640, 480, rng))
+    for k in range(6):
+        left, right = render_stereo(rig, model, T, bg, rng=rng)
+        a, b = plain.process(left, right, k / 25.0), wired.process(left, right, k / 25.0)
+        assert (a.T_ee_needle is None) == (b.T_ee_needle is None)
+        if a.T_ee_needle is not None:
+            np.testing.assert_array_equal(a.T_ee_needle, b.T_ee_needle)
+    assert a.T_ee_needle is not None
+    assert wired.counters.wire_edge_on >= 6
+    assert plain.counters.wire_edge_on == 0

@@ -50,9 +50,9 @@ def test_trial_config_errors_name_the_key() -> None:
         build(TrialConfig, doc)
 
 
-def test_needle_features_are_markers_by_default_and_checked() -> None:
-    assert build(TrialConfig, read_yaml(TRIAL)).needle_features == "markers"
-    assert build(TrialConfig, {**read_yaml(TRIAL), "needle_features": "markers+wire"}).needle_features == "markers+wire"
+def test_needle_features_are_markers_and_wire_by_default_and_checked() -> None:
+    assert build(TrialConfig, read_yaml(TRIAL)).needle_features == "markers+wire"
+    assert build(TrialConfig, {**read_yaml(TRIAL), "needle_features": "markers"}).needle_features == "markers"
     with pytest.raises(ConfigError, match="needle_features"):
         build(TrialConfig, {**read_yaml(TRIAL), "needle_features": "wire+magic"})
 

@@ -67,7 +67,7 @@ def test_stream_latency_is_the_median_of_the_deliveries() -> None:
 def test_fixed_age_limit_stalls_and_latency_aware_runs(psm: PSM, latency_s: float) -> None:
     """The fixed 0.12 s limit on the capture time makes a 0.1-0.2 s stream stale between frames, so the
     still flag never holds for 0.5 s (today's 0/4 at 0.1 s); the latency-aware task picks the needle up."""
-    fixed = make_task(psm, follow_timeout_s=3.0)
+    fixed = make_task(psm, follow_timeout_s=3.0, latency_aware=False)
     run(fixed, psm, delayed(grasped_script(psm), latency_s), 3.5)
     assert states(fixed) == ["follow", "failed"]
     if latency_s < 0.2:

@@ -148,7 +148,8 @@ def test_lost_estimate_holds_without_extrapolating(psm: PSM) -> None:
 
 
 def test_stale_estimate_holds(psm: PSM) -> None:
-    task = make_task(psm, max_estimate_age_s=0.1, follow_timeout_s=3.0)
+    # The fixed age limit (latency_aware off); the latency-aware one: test_freshness.py's stalled stream.
+    task = make_task(psm, max_estimate_age_s=0.1, follow_timeout_s=3.0, latency_aware=False)
     outs = run(task, psm, lambda t, task: estimate(t, CENTRE_RC, still=False, stamp=min(t, 0.5)), 1.5)
     assert all(o.mode == "servo" for o in outs if o.t <= 0.6)
     assert all(o.mode == "hold" for o in outs if o.t > 0.61)
