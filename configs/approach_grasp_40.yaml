@@ -7,6 +7,7 @@ seed: 0
 trials: 40
 sim_config: sim_gap_fast.yaml  # the reality gap (kinematic and camera errors, noise, drops, latency)
 controller: mpc
+needle_features: markers+wire  # markers | markers+wire | wire (markerless: the sim paints no bands); docs/estimation.md
 time_budget_s: 30.0            # a trial ends here whatever its state (the paper's task took 8 s)
 picture: true
 video_trials: 2
