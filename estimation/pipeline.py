@@ -144,21 +144,30 @@ class NeedlePipeline:
         While tracking, only windows around the predicted markers are searched; at start-up and after
         LOST, the full images are.
         """
+        exposed = self._exposed(left, right)
         if self.markerless is not None:  # ``features: wire``: the wire alone (`estimation.wire_track`)
             self._t = _check_timestamp(timestamp, self._t)
-            return self.markerless.process(self, (left, right), self._t)
+            return self.markerless.process(self, (left, right) if exposed else None, self._t)
+        if not exposed:
+            self._images = None
+            return self._step(timestamp, _unobserved, lambda: _unobserved(None))
         self._images = (left, right)
-        exp = self.config.exposure
-        if exp is not None:  # a blown-out or dark pair is not searched: the filter coasts (`estimation.exposure`)
-            size = self.rig.size
-            verdict = stereo_exposure(as_image(left, "left", size), as_image(right, "right", size), exp,
-                                      self.config.detector.value_min)
-            if verdict is not Exposure.OK:
-                self._images = None
-                self._counts[f"frames_{verdict.value}"] += 1
-                return self._step(timestamp, _unobserved, lambda: _unobserved(None))
         return self._step(timestamp, lambda pred: self.tracker.track(left, right, pred),
                           lambda: self.tracker.initialise(left, right))
+
+    def _exposed(self, left: NDArray[np.uint8], right: NDArray[np.uint8]) -> bool:
+        """False (and counted) for a blown-out or dark pair, which is not searched: the filter coasts
+        (`estimation.exposure`); True if the pair is usable or no ``exposure`` test is configured."""
+        exp = self.config.exposure
+        if exp is None:
+            return True
+        size = self.rig.size
+        verdict = stereo_exposure(as_image(left, "left", size), as_image(right, "right", size), exp,
+                                  self.config.detector.value_min)
+        if verdict is Exposure.OK:
+            return True
+        self._counts[f"frames_{verdict.value}"] += 1
+        return False
 
     def process_detections(self, left: list[MarkerDetection], right: list[MarkerDetection],
                            timestamp: float) -> NeedleEstimate:

@@ -84,8 +84,10 @@ class MarkerlessStep:
         self._still = spread <= limit
         return self._still
 
-    def process(self, pipe: NeedlePipeline, images: tuple[NDArray[np.uint8], NDArray[np.uint8]],
+    def process(self, pipe: NeedlePipeline, images: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None,
                 t: float) -> NeedleEstimate:
+        """One frame of the markerless mode; `images` None = a pair the exposure test refused: the filter
+        only predicts (coasts), as with markers."""
         c = pipe._counts
         c["frames"] += 1
         kf = pipe.filter
@@ -94,7 +96,10 @@ class MarkerlessStep:
             if kf.status() is TrackStatus.LOST:
                 c["lost_events"] += 1
                 pipe.reset()
-        update = self._track(pipe, images) if kf.initialised else self._initialise(pipe, images, t)
+        if images is None:
+            update = None
+        else:
+            update = self._track(pipe, images) if kf.initialised else self._initialise(pipe, images, t)
         status = kf.status()
         if status is TrackStatus.COASTING:
             c["coasting_frames"] += 1

@@ -149,3 +149,27 @@ def test_a_still_needle_is_called_still_after_the_dwell(rig, model, wire_cfg):
     # of history) cannot be still; the last are.
     assert not any(still[:9])
     assert all(still[-2:])
+
+
+def test_the_markerless_mode_coasts_through_blown_out_frames(rig, model, wire_cfg):
+    """The exposure test guards the markerless step too: a blown-out pair is not searched, the filter
+    coasts and the frame is counted; no jump of the pose (`fault_checks.worst_jump`)."""
+    from tests.estimation.fault_checks import K_SIGMA, worst_jump
+    from tests.estimation.test_faults import EXPOSURE, scaled
+
+    pipe = NeedlePipeline(rig, model, dataclasses.replace(wire_cfg, exposure=EXPOSURE))
+    T = tilted(0.4, depth=0.12)
+    rng = np.random.default_rng(8)
+    bg = (tissue_background(640, 480, rng), tissue_background(640, 480, rng))
+    ests = []
+    for k in range(14):
+        left, right = render_stereo(rig, model, T, bg, rng=rng, markers=False)
+        if 8 <= k < 11:
+            left, right = scaled(left, 3.0), scaled(right, 3.0)
+        est = pipe.process(left, right, k / 25.0)
+        ests.append(est)
+        assert est.status is (TrackStatus.COASTING if 8 <= k < 11 else TrackStatus.TRACKING)
+    assert pipe.counters.frames_overexposed == 3
+    assert pipe.counters.lost_events == 0
+    assert worst_jump(ests, [T] * len(ests)) < K_SIGMA
+    assert np.linalg.norm(est.T_ee_needle[:3, 3] - T[:3, 3]) < 0.5e-3
