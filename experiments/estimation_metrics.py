@@ -58,6 +58,17 @@ def _nees(e: Array, P: Array) -> float:
         return math.nan
 
 
+def in_plane_deg(R_est: Array, R_true: Array) -> float:
+    """The estimate's rotation about the true plane normal [deg], signed: the angle from the true x (toward
+    the tail band) to the estimated x projected on the true plane; NaN when the estimated x lies along the
+    true normal. It decides where along the arc a grasp lands (180 deg = the whole half circle)."""
+    n_t = R_true[:, 2]
+    x_proj = R_est[:, 0] - (R_est[:, 0] @ n_t) * n_t
+    if np.linalg.norm(x_proj) < 1e-9:
+        return math.nan
+    return math.degrees(math.atan2(float(np.cross(R_true[:, 0], x_proj) @ n_t), float(R_true[:, 0] @ x_proj)))
+
+
 def pose_error(T_est: Array, T_true: Array, covariance: Array | None, chord_needle: Array) -> PoseError:
     """The error of `T_est` against `T_true` (4x4, same frame); `covariance` is the estimate's 6x6 of
     ``[dc, dtheta]`` or None; `chord_needle` the needle's tail-to-tip chord in the needle frame."""
@@ -65,11 +76,7 @@ def pose_error(T_est: Array, T_true: Array, covariance: Array | None, chord_need
     dc = T_est[:3, 3] - T_true[:3, 3]
     n_e, n_t = R_e[:, 2], R_t[:, 2]
     normal = math.degrees(math.acos(max(-1.0, min(1.0, float(n_e @ n_t)))))
-    x_proj = R_e[:, 0] - (R_e[:, 0] @ n_t) * n_t
-    if np.linalg.norm(x_proj) < 1e-9:
-        in_plane = math.nan
-    else:
-        in_plane = math.degrees(math.atan2(float(np.cross(R_t[:, 0], x_proj) @ n_t), float(R_t[:, 0] @ x_proj)))
+    in_plane = in_plane_deg(R_e, R_t)
     reversed_ = float((R_e @ chord_needle) @ (R_t @ chord_needle)) < 0.0
     if covariance is None:
         nees_c = nees_p = math.nan

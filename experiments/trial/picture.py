@@ -49,6 +49,7 @@ def plot_trial(path: Path, record: TrialRecord, trace: TrialTrace, errors: Seque
         te = np.array([e.t for e in errors])
         ax.plot(te, [e.position_mm for e in errors], label="centre error [mm]")
         ax.plot(te, [e.normal_deg for e in errors], label="normal error [deg]")
+        ax.plot(te, [e.in_plane_deg for e in errors], label="about the normal [deg]")
         still = np.array([e.still for e in errors])
         if still.any():
             ax.fill_between(te, 0, 1, where=still, transform=ax.get_xaxis_transform(), alpha=0.15, color="g",

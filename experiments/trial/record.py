@@ -77,7 +77,7 @@ class TrialRecord:
     assistant_released_at_s: float | None
     hold: HoldResult | None  # drift in [m] and [rad], as `sim_bridge.grasp_eval` measures it
     estimation_error_at_plan: EstimationErrorAtPlan | None
-    # frames, frames_with_pose, position_mm and normal_deg stats, frames_measured / _coasted / _lost
+    # frames, frames_with_pose, position_mm, normal_deg and in_plane_deg stats, frames_measured / _coasted / _lost
     estimation_error_tracking: dict[str, Any]
     estimator_counters: dict[str, int]  # `estimation.state.TrackerCounters`
     state_durations_s: dict[str, float]

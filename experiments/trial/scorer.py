@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from estimation.state import NeedleEstimate, TrackStatus
 from experiments.calibration import rotation_angle_deg
+from experiments.estimation_metrics import in_plane_deg
 from experiments.stats import stats
 from experiments.trial.config import ScoringConfig
 from experiments.trial.episode import EpisodeObserver
@@ -53,6 +54,7 @@ class EstimateError(NamedTuple):
     t: float  # the frame's capture time [s]
     position_mm: float  # |estimated - true| needle centre, rc frame [mm]
     normal_deg: float  # angle between the estimated and true needle-plane normals [deg]
+    in_plane_deg: float  # rotation about the true normal, |.| [deg] (`estimation_metrics.in_plane_deg`)
     status: str  # the estimate's `estimation.state.TrackStatus` value
     still: bool  # the estimator's still flag
 
@@ -81,6 +83,7 @@ class Score:
         by_status = {s.value: sum(e.status == s.value for e in self.estimate_errors) for s in TrackStatus}
         return {"frames": len(self.estimate_errors), "frames_with_pose": len(errs),
                 "position_mm": stats([e.position_mm for e in errs]), "normal_deg": stats([e.normal_deg for e in errs]),
+                "in_plane_deg": stats([e.in_plane_deg for e in errs if not math.isnan(e.in_plane_deg)]),
                 "frames_measured": by_status[TrackStatus.TRACKING.value],
                 "frames_coasted": by_status[TrackStatus.COASTING.value],
                 "frames_lost": by_status[TrackStatus.LOST.value]}
@@ -118,9 +121,10 @@ class GroundTruthScorer(EpisodeObserver):
         if estimate.T_rc_needle is not None:
             dp = float(np.linalg.norm(estimate.T_rc_needle[:3, 3] - T_true[:3, 3]) * 1e3)
             dz = math.degrees(math.acos(max(-1.0, min(1.0, float(estimate.T_rc_needle[:3, 2] @ T_true[:3, 2])))))
+            di = abs(in_plane_deg(estimate.T_rc_needle[:3, :3], T_true[:3, :3]))
         else:
-            dp = dz = math.nan
-        self.estimate_errors.append(EstimateError(frame.t, dp, dz, estimate.status.value, estimate.still))
+            dp = dz = di = math.nan
+        self.estimate_errors.append(EstimateError(frame.t, dp, dz, di, estimate.status.value, estimate.still))
 
     def on_transition(self, t: float, source: TaskState, target: TaskState) -> None:
         gt, plans = self._gt, self._plans
