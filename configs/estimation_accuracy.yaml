@@ -8,9 +8,9 @@ sim_config: sim_gap.yaml         # the calibrated reality gap: 2-level pixel noi
 rig: calibrated                  # the trial's stereo calibration from rendered boards ("ground_truth" = the sim's pinhole, a shortcut)
 calibration:
   stereo_views: 12               # as the trials (configs/approach_grasp_40.yaml)
-needle_features: markers         # markers | markers+wire | wire: sets estimation.features (estimation/config.py)
+needle_features: markers+wire    # markers | markers+wire | wire: sets estimation.features (estimation/config.py)
 estimation_config: estimation.yaml
-estimation: {}                   # overrides of estimation.yaml's keys, e.g. {filter: {flip_gate: true}}
+estimation: {}                   # overrides of estimation.yaml's keys, e.g. {filter: {flip_gate: false}}
 settled_after_s: 1.0             # the issue's targets are for a still needle "after 1 s"
 marker_visibility: false        # true: frames.jsonl gets each band's visible pixels (2 segmentation renders a frame)
 # depth_m: the needle centre on the left camera's optical axis; tilt_deg: the plane normal from the line of

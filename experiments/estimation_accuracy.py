@@ -77,11 +77,12 @@ class EstimationAccuracyConfig:
     # calibrated: the trial's stereo calibration from rendered boards; ground_truth: the sim's pinhole (a shortcut).
     rig: Literal["calibrated", "ground_truth"] = "calibrated"
     calibration: CalibrationConfig = Field(default_factory=CalibrationConfig)
-    # The image evidence (issue 14): sets `EstimationConfig.features` (estimation/config.py).
-    needle_features: Literal["markers", "markers+wire", "wire"] = "markers"
+    # The image evidence (issue 14): sets `EstimationConfig.features` (estimation/config.py); the pick-up
+    # trials' default (experiments.trial.config.TrialConfig).
+    needle_features: Literal["markers", "markers+wire", "wire"] = "markers+wire"
     estimation_config: Str = "estimation.yaml"  # a relative name is in configs/
     # Overrides deep-merged onto the file's ``estimation:`` mapping (keys must exist there), e.g.
-    # ``{filter: {flip_gate: true}}``.
+    # ``{filter: {flip_gate: false}}``.
     estimation: dict[str, Any] = Field(default_factory=dict)
     # The "settled" window starts this long after a sequence's first frame: the issue's "after 1 s".
     settled_after_s: Float = Field(1.0, ge=0.0, le=60.0)

@@ -155,8 +155,9 @@ def test_estimation_overrides_and_features_reach_the_estimator_config() -> None:
     assert est.detector.colour_order == "rgb"
     with pytest.raises(ConfigError, match="no_such_key"):
         estimation_config(EstimationAccuracyConfig(job="estimation_accuracy", estimation={"no_such_key": 1}))
-    if hasattr(est, "features"):  # issue 14's evidence switch (estimation/config.py)
-        assert est.features == "markers"
+    assert est.features == "markers+wire"  # the trials' default (issue 14)
+    markers = estimation_config(EstimationAccuracyConfig(job="estimation_accuracy", needle_features="markers"))
+    assert markers.features == "markers"
 
 
 def test_the_shipped_config_runs_the_default_scenarios_with_seeds_from_their_names() -> None:
@@ -164,7 +165,7 @@ def test_the_shipped_config_runs_the_default_scenarios_with_seeds_from_their_nam
     cfg = build(EstimationAccuracyConfig, read_yaml(path))
     assert cfg.scenarios == default_scenarios()
     assert cfg.sim_config == "sim_gap.yaml"
-    assert cfg.needle_features == "markers"
+    assert cfg.needle_features == "markers+wire"
     assert episode_seed(0, "grasp") == episode_seed(0, "grasp") != episode_seed(0, "grasp_face_on")
     assert episode_seed(1, "grasp") != episode_seed(0, "grasp")
 
