@@ -13,7 +13,8 @@ One concept per module:
   its triangulate-then-fit pose, the reprojection refinement, the checked per-frame measurement;
 - `kalman`, `flips`, `stillness`, `pipeline`: the constant-velocity filter, the gate on reversed poses,
   the still decision and still pose, and the pipeline (stereo pair + timestamp -> `state.NeedleEstimate`,
-  which `NeedleEstimate.predicted_to` predicts to the time of use);
+  which `NeedleEstimate.predicted_to` predicts to the time of use), with its steps `track_update` (a
+  tracked frame's checked, flip-gated filter update) and `still_batch` (the still pose of a track);
 - `synthetic`: rendered test scenes (speed and accuracy figures: `experiments.bench`).
 
 From the project's other packages it imports only planner's pure maths and roots (`planner.frames`,

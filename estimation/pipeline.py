@@ -13,11 +13,13 @@ Per frame:
    (`measurement.PoseMeasurer`) and start the filter there.
 3. Check the frame's points for consistency (a reprojection fit of the frame alone, chi-square test,
    leave-one-out; `measurement.PoseMeasurer`), then fuse them into the filter by an iterated EKF update
-   behind a Mahalanobis gate (any >= 2 image points: a marker seen in one camera only still counts).
+   behind a Mahalanobis gate (any >= 2 image points: a marker seen in one camera only still counts;
+   `track_update.TrackUpdater`).
 4. Decide stillness with hysteresis (`stillness.StillnessDetector`). While still, the pose is the batch
    fit of all image points since the needle came to rest (`stillness.StillPoseBatch`); if that fit
    settles on the mirrored tilt, the filter is re-seeded there (``mirror_flips``); if it fails its
-   chi-square test, the needle moved meanwhile and the batch restarts (``batch_restarts``).
+   chi-square test, the needle moved meanwhile and the batch restarts (``batch_restarts``;
+   `still_batch.StillPose`).
 5. Return a `state.NeedleEstimate`: pose in ``ee`` (and in ``rc`` if ``T_rc_ee`` is known), covariance,
    velocities, status, still flag, per-marker observations and running counters.
 
@@ -52,7 +54,6 @@ from estimation.kalman import NeedleKalmanFilter
 from estimation.measurement import MeasureResult, PoseMeasurer, alternative_starts
 from estimation.needle import DEFAULT_NEEDLE_CONFIG, NeedleModel
 from estimation.prediction import CameraPrediction, FrameObservations, predict_markers
-from estimation.reprojection import PoseObservations
 from estimation.state import (
     MarkerDetection,
     MarkerId,
@@ -64,15 +65,11 @@ from estimation.state import (
     UpdateInfo,
     ViewStatus,
 )
-from estimation.stillness import StillnessDetector, StillPoseBatch
+from estimation.still_batch import StillPose
+from estimation.track_update import MIN_UPDATE_POINTS, TrackUpdater
 from estimation.tracking import MarkerTracker
 from estimation.wire_fit import WireFeature
 from estimation.wire_track import MarkerlessStep
-
-# A tracking update needs >= 2 image points (4 constraints): one marker in stereo, or markers in two views.
-# A single point would still be a valid EKF update, but would let the unobserved directions drift while
-# the status claims TRACKING.
-MIN_UPDATE_POINTS = 2
 
 # Re-acquiring a LOST track around its last pose needs >= 2 markers seen in both images: each passed the
 # epipolar test, and their 4 image points leave a testable chi-square (2 dof: the chord between them must
@@ -102,13 +99,9 @@ class NeedlePipeline:
         self.tracker = MarkerTracker(rig, model, config.detector, config.tracker)
         self.measurer = PoseMeasurer(rig, model, config.tracker)
         self.filter = NeedleKalmanFilter(config.filter)
-        self.stillness = StillnessDetector(config.stillness)
-        self.batch = StillPoseBatch(rig, model, config.tracker.pixel_sigma, config.stillness.batch_frames,
-                                    config.tracker.max_iterations, config.tracker.alternative_tilt)
-        # Reversals of the needle against the prediction (`estimation.flips`): one gate for the frame's
-        # measurement, one for the still-pose batch (each runs its own count of consecutive frames).
+        # Reversals of the needle against the prediction (`estimation.flips`): this gate is the frame
+        # measurement's; the still-pose batch has its own (`StillPose.flips`).
         self.flips = FlipGate(config.filter.flip_gate, config.filter.flip_persistence_frames)
-        self.batch_flips = FlipGate(config.filter.flip_gate, config.filter.flip_persistence_frames)
         self._counts: Counter[str] = Counter()
         self._t: float | None = None
         self._reacquiring = False  # LOST, but the filter still predicts from its last pose (`_reacquire`)
@@ -116,6 +109,9 @@ class NeedlePipeline:
         self.wire = WireFeature.for_config(rig, model, config)
         self.markerless = MarkerlessStep.for_config(rig, model, config)  # ``features: wire``, else None
         self._images: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None  # this frame's, for the wire
+        self.still_pose = StillPose(rig, model, config, self.measurer, self.wire, self._counts)
+        self.updater = TrackUpdater(rig, model, config.tracker.pixel_sigma, self.filter, self.measurer, self.wire,
+                                    self.flips, self.still_pose, self._counts)
 
     @classmethod
     def from_files(cls, rig_path: str | Path, needle_path: str | Path = DEFAULT_NEEDLE_CONFIG,
@@ -133,10 +129,10 @@ class NeedlePipeline:
         """Forget the needle (the next frame re-initialises); counters are kept."""
         self._reacquiring = False
         self.filter.reset()
-        self.stillness.reset()
-        self.batch.reset()
+        self.still_pose.reset()
         self.flips.reset()
-        self.batch_flips.reset()
+        if self.wire is not None:
+            self.wire.reset()
 
     def process(self, left: NDArray[np.uint8], right: NDArray[np.uint8], timestamp: float) -> NeedleEstimate:
         """Process one stereo pair captured at `timestamp` [s] (non-decreasing from frame to frame).
@@ -191,15 +187,14 @@ class NeedlePipeline:
                 c["lost_events"] += 1
                 # Keep the filter's prediction for re-acquisition (`_reacquire`); the rest starts over.
                 self._reacquiring = True
-                self.stillness.reset()
-                self.batch.reset()
+                self.still_pose.restart()
             last = kf.last_update_time
             if self._reacquiring and (last is None or t - last > self.config.filter.reacquire_timeout):
                 self.reset()
         if kf.initialised and not self._reacquiring:
             frame = observe(self._predict())
             c.update(frame.events)
-            frame, update = self._track_update(frame)
+            frame, update = self.updater.update(frame, self._images)
         else:
             frame = initialise()
             c.update(frame.events)
@@ -220,7 +215,7 @@ class NeedlePipeline:
         if sum(o.in_both for o in frame.observations) < MIN_REACQUIRE_STEREO_MARKERS:
             return searched, None
         self._counts.update(frame.events)
-        frame, update = self._track_update(frame)
+        frame, update = self.updater.update(frame, self._images)
         if update is not None and update.accepted:
             self._reacquiring = False
             self._counts["reacquisitions"] += 1
@@ -234,87 +229,6 @@ class NeedlePipeline:
         if int(pred[0].in_view.sum() + pred[1].in_view.sum()) < MIN_UPDATE_POINTS:
             self._counts["needle_out_of_view"] += 1
         return pred
-
-    def _track_update(self, frame: FrameObservations) -> tuple[FrameObservations, UpdateInfo | None]:
-        c = self._counts
-        kf = self.filter
-        if frame.points.n_points < MIN_UPDATE_POINTS:
-            c["no_measurement"] += 1
-            return frame, None
-        snap = kf.snapshot()
-        T_prior, rot_cov_prior = kf.pose, kf.pose_covariance[3:, 3:]
-        accepted, d2, chi2_post = self._fuse(frame.points)
-        n = frame.points.n_points
-        # Consistency check: a gated frame, or one whose points do not fit the updated pose (reprojection
-        # chi-square above its limit), may hold one wrong blob that passed the gate. Undo, fit the frame's
-        # points alone (chi-square test, leave-one-out; `measurement.PoseMeasurer`), drop the failing view
-        # (marked REJECTED) and fuse the rest; a frame that cannot be made consistent is not fused.
-        # Frames of <= 3 points have no testable fit: the filter's prior completes them unchecked.
-        suspect = not accepted or chi2_post > self.measurer.chi2_limit(2 * n - 6)
-        if suspect and n >= 4:
-            kf.restore(snap)
-            res = self.measurer.measure(frame.points, kf.pose)
-            if res.failed_consistency:
-                c["inconsistent_fits"] += 1
-            if res.reason == "inconsistent":
-                c["no_measurement"] += 1
-                return frame, None
-            if res.dropped:
-                frame = self._reject(frame, res.points, res.dropped)
-            accepted, d2, chi2_post = self._fuse(frame.points)
-            n = frame.points.n_points
-        if accepted and self._flip_gated(snap, T_prior, rot_cov_prior, frame.points):
-            return frame, UpdateInfo("tracking", n, False, d2, 2 * n, chi2_post)
-        c["measurements_accepted" if accepted else "measurements_gated"] += 1
-        return frame, UpdateInfo("tracking", n, accepted, d2, 2 * n, chi2_post)
-
-    def _flip_gated(self, snap: tuple[object, ...], T_prior: NDArray[np.float64], rot_cov_prior: NDArray[np.float64],
-                    points: StereoPoints) -> bool:
-        """After an accepted update: True if it reversed the needle against the prior (`estimation.flips`)
-        and was undone; a persistent reversal re-initialises the filter on the frame's own measurement."""
-        kf = self.filter
-        verdict = self.flips.check(T_prior, rot_cov_prior, kf.pose)
-        if verdict is FlipVerdict.SAME:
-            return False
-        T_post = kf.pose
-        kf.restore(snap)
-        m = self.measurer.measure(points, T_post).measurement if verdict is FlipVerdict.ACCEPTED else None
-        if m is None:
-            self._counts["flips_gated"] += 1
-            return True
-        if (wire := self._wire_at(m.T_ee_needle)) is not None and self._images is not None:  # re-seed with it too
-            m = wire.refine_measurement(m, points, self._images)
-        kf.initialise(_require_time(kf.time), m.T_ee_needle, m.covariance)
-        self.stillness.reset()
-        self.batch.reset()
-        self._counts["flips_accepted"] += 1
-        self._counts["measurements_accepted"] += 1
-        return False
-
-    def _fuse(self, points: StereoPoints) -> tuple[bool, float, float]:
-        obs = PoseObservations.from_points(self.rig, self.model, points)
-        if (wire := self._wire_at(self.filter.pose)) is not None and self._images is not None:
-            return wire.fuse(self.filter, obs, self._images)
-        return self.filter.update_pixels(obs, self.config.tracker.pixel_sigma)
-
-    def _wire_at(self, T_ee_needle: NDArray[np.float64]) -> WireFeature | None:
-        """The wire feature if configured and the needle at `T_ee_needle` shows an arc; near edge-on the
-        markers are fitted alone (`WireFeature.sees_arc`), and the frame is counted (``wire_edge_on``)."""
-        if self.wire is None or self.wire.sees_arc(T_ee_needle):
-            return self.wire
-        self._counts["wire_edge_on"] += 1
-        return None
-
-    def _reject(self, frame: FrameObservations, points: StereoPoints,
-                dropped: tuple[tuple[int, int], ...]) -> FrameObservations:
-        """The frame with the views that the consistency test dropped marked REJECTED and not used."""
-        obs = list(frame.observations)
-        for cam, m in dropped:
-            field = "left_status" if cam == 0 else "right_status"
-            obs[m] = dataclasses.replace(obs[m], **{field: ViewStatus.REJECTED})
-            self._counts["views_dropped_by_consistency"] += 1
-            self._counts["views_seen"] -= 1
-        return dataclasses.replace(frame, observations=(obs[0], obs[1], obs[2]), points=points)
 
     def _initialise(self, t: float, frame: FrameObservations) -> UpdateInfo | None:
         c = self._counts
@@ -335,9 +249,7 @@ class NeedlePipeline:
         if best is None or best.measurement is None:
             c["init_failures"] += 1
             return None
-        m = best.measurement
-        if (wire := self._wire_at(m.T_ee_needle)) is not None and self._images is not None:  # tilt and its sign
-            m = wire.refine_measurement(m, frame.points, self._images)
+        m = self.updater.with_wire(best.measurement, frame.points, self._images)  # the tilt and its sign
         if self._reacquiring and self.filter.initialised:  # a LOST track's prediction: no reversal of it
             verdict = self.flips.check(self.filter.pose, self.filter.pose_covariance[3:, 3:], m.T_ee_needle)
             if verdict is FlipVerdict.GATED:
@@ -348,8 +260,7 @@ class NeedlePipeline:
         c["views_dropped_by_consistency"] += len(best.dropped)
         self.filter.initialise(t, m.T_ee_needle, m.covariance)
         self._reacquiring = False
-        self.stillness.reset()
-        self.batch.reset()
+        self.still_pose.restart()
         c["initialisations"] += 1
         c["measurements_accepted"] += 1
         return UpdateInfo("init", m.n_points, True, 0.0, 2 * m.n_points, m.chi2)
@@ -359,61 +270,20 @@ class NeedlePipeline:
         kf = self.filter
         obs = frame.observations
         if status is TrackStatus.LOST:
-            self.stillness.reset()
-            self.batch.reset()
+            self.still_pose.restart()
             return NeedleEstimate(t, TrackStatus.LOST, False, None, None, None, None, None, obs, update, 0,
                                   self.counters)
-        v, w = kf.velocity, kf.angular_velocity
-        T, P = kf.pose, kf.pose_covariance
-        still = False
-        still_frames = 0
-        if status is TrackStatus.TRACKING:
-            was_still = self.stillness.still
-            self.batch.add(t, frame.points)
-            still = self.stillness.update(t, frame.points, float(T[2, 3]) / self.rig.left.fx, float(np.linalg.norm(v)))
-            if still and not was_still:
-                start = self.stillness.window_start
-                self.batch.keep_since(t if start is None else start)
-            # The markers-only batch would discard the wire's evidence, unless the wire shows no arc (edge-on).
-            if still and (self.wire is None or not self.wire.sees_arc(T)):
-                fit = self.batch.estimate(T)
-                if fit is not None and fit.chi2 > self.measurer.chi2_limit(fit.dof):
-                    # One still pose does not explain the resting frames: the needle moved below the
-                    # stillness speed (a nudge, e.g. by the closing jaws). Neither use nor re-seed from
-                    # it; restart the batch from this frame (the filter's pose stands meanwhile).
-                    self._counts["batch_restarts"] += 1
-                    self.batch.keep_since(t)
-                    fit = None
-                if fit is not None and self._batch_flip_gated(T, P, fit.T_ee_needle):
-                    fit = None
-                if fit is not None and fit.covariance is not None:
-                    _, _, d2 = kf.innovation(fit.T_ee_needle, fit.covariance)
-                    if d2 > kf.gate_threshold:
-                        # The batch settled on another optimum (the tilt) than the filter, which its
-                        # covariance does not cover: continue tracking from the batch's.
-                        self._counts["mirror_flips"] += 1
-                        kf.initialise(t, fit.T_ee_needle, fit.covariance)
-                        v, w = kf.velocity, kf.angular_velocity
-                    T, P = fit.T_ee_needle, fit.covariance
-                    still_frames = self.batch.count
+        if status is TrackStatus.TRACKING:  # may re-seed the filter on a mirrored batch fit
+            sf = self.still_pose.update(t, frame.points, kf)
+            still, T, P, still_frames = sf.still, sf.T_ee_needle, sf.covariance, sf.batch_frames
+        else:
+            still, T, P, still_frames = False, kf.pose, kf.pose_covariance, 0
         T_rc = None if self.T_rc_ee is None else self.T_rc_ee @ T
         P12 = kf.covariance
         if still_frames:  # the batch's pose: its correlation with the filter's velocities is not known
             P12[:6, :6], P12[:6, 6:], P12[6:, :6] = P, 0.0, 0.0
-        return NeedleEstimate(t, status, still, T, T_rc, P, v, w, obs, update, still_frames, self.counters,
-                              P12, kf.process_noise)
-
-    def _batch_flip_gated(self, T_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
-                          T_fit: NDArray[np.float64]) -> bool:
-        """True if the still-pose batch reversed the needle against the filter (`estimation.flips`), not yet
-        persistently: the filter's pose stands. A persistent one re-seeds the filter (also ``mirror_flips``)."""
-        verdict = self.batch_flips.check(T_pred, P_pred[3:, 3:], T_fit)
-        if verdict is FlipVerdict.ACCEPTED:
-            self._counts["flips_accepted"] += 1
-        elif verdict is FlipVerdict.GATED:
-            self._counts["flips_gated"] += 1
-            return True
-        return False
+        return NeedleEstimate(t, status, still, T, T_rc, P, kf.velocity, kf.angular_velocity, obs, update,
+                              still_frames, self.counters, P12, kf.process_noise)
 
 
 def _unobserved(prediction: tuple[CameraPrediction, CameraPrediction] | None) -> FrameObservations:
@@ -426,12 +296,6 @@ def _unobserved(prediction: tuple[CameraPrediction, CameraPrediction] | None) ->
     none = np.zeros(3, dtype=bool)
     return FrameObservations((obs[0], obs[1], obs[2]), StereoPoints(np.zeros((3, 2)), np.zeros((3, 2)), none, none),
                              None, Counter())
-
-
-def _require_time(t: float | None) -> float:
-    if t is None:
-        raise TimestampError("internal: the needle filter has no time after an update")
-    return t
 
 
 def _check_timestamp(t: float, last: float | None) -> float:

@@ -226,6 +226,9 @@ class TrackerCounters:
     # ``features: markers+wire`` frames whose needle was too near edge-on for its wire to show an arc
     # (`estimation.wire_fit.MIN_SAGITTA_WIRE_WIDTHS`): the markers were fitted alone.
     wire_edge_on: int = 0
+    # ... and tracks re-seeded on their mirror, which explained the frames persistently better near face-on
+    # (`estimation.wire_fit.WireFeature.mirror_check`).
+    wire_mirror_switches: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -104,6 +104,23 @@ MIRROR_MAX_TILT_DEG = 45.0
 MIN_SAGITTA_WIRE_WIDTHS = 3.0
 
 
+# While tracking within `MIRROR_MAX_TILT_DEG` of face-on, the filter's pose is tested against its refined
+# mirror (`WireFeature.mirror_check`), since the iterated update, linearised at the prior, never crosses
+# from one optimum to the other: a needle turning through face-on can leave it on the mirror (trial 4 of
+# approach_grasp_40.yaml: 30 deg off for 5 s). Every 5th tracked frame (0.2 s at 25 Hz; a refined mirror
+# costs about one initialisation's joint fit, so ~1/5 of that per frame); the mirror replaces the pose
+# after it wins 3 checks in a row (0.6 s of evidence, longer than one bad frame, shorter than the 0.5 s
+# still hold plus planning) by more than 9 in the joint cost (units of sigma^2, i.e. twice a log-likelihood
+# ratio: e^4.5 ~ 90 to 1 per check).
+MIRROR_CHECK_EVERY_FRAMES = 5
+MIRROR_WINS_NEEDED = 3
+MIRROR_COST_MARGIN = 9.0
+# ... and only if the other optimum's normal is this far from the filter's [deg]: the mirror of a needle at
+# tilt t is 2 t away, and a tracked pose's normal is within ~2-5 deg (p99) of the truth on the renders, so
+# 10 deg separates "another optimum" from "the same one, refined on one frame".
+MIRROR_SWITCH_MIN_DEG = 10.0
+
+
 def tilt_from_line_of_sight_deg(T_ee_needle: NDArray[np.float64]) -> float:
     """The angle between the needle plane's normal and the line of sight to its centre [deg], 0 = face-on."""
     c = T_ee_needle[:3, 3]
@@ -149,6 +166,8 @@ class WireFeature:
         self.pixel_sigma = pixel_sigma
         self.colour_order = colour_order
         self.max_iterations = max_iterations
+        self._frames_since_check = 0
+        self._mirror_wins = 0
 
     @classmethod
     def for_config(cls, rig: StereoRig, model: NeedleModel, config: EstimationConfig) -> WireFeature | None:
@@ -208,6 +227,52 @@ class WireFeature:
         r, _ = markers.evaluate(T[:3, :3], T[:3, 3])
         sm = self.config.marker_sigma_px
         return accepted, d2, float(np.sum(r * r)) / (sm * sm)
+
+    def mirror_check(self, kf: NeedleKalmanFilter, points: StereoPoints,
+                     images: tuple[NDArray[np.uint8], NDArray[np.uint8]]) -> bool:
+        """After a tracking update: every `MIRROR_CHECK_EVERY_FRAMES` frames near face-on, the joint cost at
+        the filter's pose against the refined mirror's; once the mirror has won `MIRROR_WINS_NEEDED` checks
+        in a row by `MIRROR_COST_MARGIN`, the filter is re-initialised on it. True if it was."""
+        T = kf.pose
+        if tilt_from_line_of_sight_deg(T) >= MIRROR_MAX_TILT_DEG:
+            self._frames_since_check, self._mirror_wins = 0, 0
+            return False
+        self._frames_since_check += 1
+        if self._frames_since_check < MIRROR_CHECK_EVERY_FRAMES:
+            return False
+        self._frames_since_check = 0
+        markers = PoseObservations.from_points(self.rig, self.model, points)
+        sm = self.config.marker_sigma_px
+        wire = self.observations(images, T)
+        try:  # this frame's own best pose, from the filter's and from its mirror (the initialisation's fit)
+            ref = refine_with_wire(markers, wire, T, sigma_px=self.pixel_sigma, marker_sigma_px=sm,
+                                   max_iterations=self.max_iterations)
+        except InvalidInput:
+            self._mirror_wins = 0
+            return False
+
+        def cost(P: NDArray[np.float64]) -> float:
+            r = markers.evaluate(P[:3, :3], P[:3, 3])[0] if markers.n_points else np.zeros((0, 2))
+            return float(np.sum(r * r)) / (sm * sm) + wire.silhouette_cost(P[:3, :3], P[:3, 3])
+
+        # A win: the frame's best fit is another optimum (its normal `MIRROR_SWITCH_MIN_DEG` away), and the
+        # filter's pose explains the frame worse by the margin; the same optimum refined is never a win.
+        away = math.degrees(math.acos(min(1.0, abs(float(ref.T_ee_needle[:3, 2] @ T[:3, 2])))))
+        better = ref.well_determined and ref.covariance is not None and away > MIRROR_SWITCH_MIN_DEG and (
+            cost(T) - cost(ref.T_ee_needle) > MIRROR_COST_MARGIN)
+        self._mirror_wins = self._mirror_wins + 1 if better else 0
+        if self._mirror_wins < MIRROR_WINS_NEEDED or ref.covariance is None:
+            return False
+        self._mirror_wins = 0
+        t = kf.time
+        if t is None:
+            return False
+        kf.initialise(t, ref.T_ee_needle, ref.covariance)
+        return True
+
+    def reset(self) -> None:
+        """Forget the mirror checks' run (a new track)."""
+        self._frames_since_check, self._mirror_wins = 0, 0
 
     def refine_measurement(self, measurement: PoseMeasurement, points: StereoPoints,
                            images: tuple[NDArray[np.uint8], NDArray[np.uint8]]) -> PoseMeasurement:

@@ -238,3 +238,31 @@ def test_an_edge_on_needle_is_fitted_on_the_markers_alone(rig, model, config):
     assert a.T_ee_needle is not None
     assert wired.counters.wire_edge_on >= 6
     assert plain.counters.wire_edge_on == 0
+
+
+@pytest.mark.parametrize("start_on_mirror", [True, False])
+def test_a_track_left_on_the_mirror_is_turned_back_and_a_right_one_is_kept(rig, model, config, images,
+                                                                           start_on_mirror):
+    """`WireFeature.mirror_check`: a filter holding the face-on mirror of a 14 deg needle (the optimum an
+    update never leaves) is re-initialised on the truth after `MIRROR_WINS_NEEDED` checks; one holding the
+    truth never is."""
+    from estimation.kalman import NeedleKalmanFilter
+    from estimation.wire_fit import MIRROR_CHECK_EVERY_FRAMES, MIRROR_WINS_NEEDED, WireFeature
+
+    T = tilted(0.25, depth=0.12)
+    feature = WireFeature.for_config(rig, model, dataclasses.replace(config, features="markers+wire",
+                                                                    wire=synthetic_wire(config)))
+    assert feature is not None
+    kf = NeedleKalmanFilter(config.filter)
+    T0 = mirror_pose(T) if start_on_mirror else T
+    assert normal_error_deg(T0, T) > 25.0 if start_on_mirror else True
+    kf.initialise(0.0, T0, np.diag([1e-8] * 3 + [1e-4] * 3))
+    left, right = images(T)
+    switched = [feature.mirror_check(kf, marker_points(rig, model, T, seed=k), (left, right))
+                for k in range(2 * MIRROR_CHECK_EVERY_FRAMES * MIRROR_WINS_NEEDED)]
+    if start_on_mirror:
+        assert switched.index(True) == MIRROR_CHECK_EVERY_FRAMES * MIRROR_WINS_NEEDED - 1  # the first chance
+        assert normal_error_deg(kf.pose, T) < 2.0
+    else:
+        assert not any(switched)
+        np.testing.assert_array_equal(kf.pose, T0)
