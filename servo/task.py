@@ -6,7 +6,8 @@ HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE
   (the paper: 2.5 cm). When the estimate's still flag has held for `still_hold_s`, go to PLAN.
 - PLAN: the grasp planner picks q_pregrasp and q_grasp; `Unreachable` returns to FOLLOW (the assistant
   must move the needle) and is logged with its reason.
-- PREGRASP, GRASP, RETURN: Ruckig trajectories (from `planner`), streamed one sample per tick.
+- PREGRASP, GRASP, RETURN: Ruckig trajectories (from `planner`), streamed one sample per tick. With
+  `replan_at_pregrasp`, the grasp is planned again at the pre-grasp on the newest estimate (`_pregrasp_plan`).
 - Every Ruckig path is checked before it starts, at the control rate and Ruckig's extrema, against the
   command rules (docs/psm.md; the cone and box of `SafetyConfig`, the dVRK's move_jp limits), and refused,
   never clipped, with `PathOutsideLimits` (rule, quantity, value, limit, sample time). PLAN checks the
@@ -265,9 +266,10 @@ class PickupTask:
             mode = "trajectory"
             if self._play(t):
                 if s is TaskState.PREGRASP:
-                    plan = _require(self._plan, "a grasp plan")
-                    if self._start_trajectory(t, np.asarray(plan.q), self.cfg.jaw_open_rad, "grasp"):
-                        self._go(t, TaskState.GRASP, "at pre-grasp")
+                    plan, why = self._pregrasp_plan(t, estimate if valid else None)
+                    if plan is not None and self._start_trajectory(t, np.asarray(plan.q), self.cfg.jaw_open_rad,
+                                                                   "grasp"):
+                        self._go(t, TaskState.GRASP, "at pre-grasp" + why)
                 elif s is TaskState.GRASP:
                     if self._start_trajectory(t, self._q, self.cfg.jaw_closed_rad, "close"):
                         self._go(t, TaskState.CLOSE, "at grasp pose")
@@ -309,6 +311,42 @@ class PickupTask:
             return None
         self._planning = None
         return answer
+
+    def _pregrasp_plan(self, t: float, est: NeedleEstimate | None) -> tuple[GraspPlanLike | None, str]:
+        """The grasp to take from the pre-grasp: the first plan, or with `replan_at_pregrasp` one made
+        `pregrasp_settle_s` after arriving on the newest valid estimate (None: not ready yet, hold); the
+        second part is the reason for the log."""
+        first = _require(self._plan, "a grasp plan")
+        c = self.cfg
+        if not c.replan_at_pregrasp:
+            return first, ""
+        arrived = self._traj_t0 + _require(self._traj, "a trajectory").duration
+        if t - arrived < c.pregrasp_settle_s:
+            return None, ""
+        if est is None:
+            return (first, "; no valid estimate to re-plan on: the first plan") if (
+                t - arrived >= c.pregrasp_settle_s + 1.0) else (None, "")
+        result = self._plan_result(t, est)
+        if result is None:
+            return None, ""
+        if isinstance(result, PlannerError):
+            return first, f"; re-planning failed ({type(result).__name__}): the first plan"
+        shift = float(np.linalg.norm(self.psm.fk(result.q)[:3, 3] - self.psm.fk(first.q)[:3, 3]))
+        if shift > c.replan_max_shift_m:
+            return first, (f"; re-plan {shift * 1e3:.1f} mm from the first (> {c.replan_max_shift_m * 1e3:g} mm): "
+                           "the first plan")
+        try:
+            self._check_approach_from_here(result)
+        except PathOutsideLimits as exc:
+            return first, f"; re-plan path refused ({exc}): the first plan"
+        self._plan = result
+        return result, f"; re-planned ({shift * 1e3:.2f} mm from the first)"
+
+    def _check_approach_from_here(self, plan: GraspPlanLike) -> None:
+        """The re-planned grasp's close path, from rest at its grasp pose (the grasp path itself is checked
+        when it starts)."""
+        rest, q = np.zeros(7), np.append(plan.q, self.cfg.jaw_open_rad)
+        self.paths.plan(JointState(q, rest, rest), np.append(plan.q, self.cfg.jaw_closed_rad), "close")
 
     def _begin_lift(self, t: float, est: NeedleEstimate | None) -> None:
         if est is None:

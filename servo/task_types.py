@@ -67,6 +67,16 @@ class TaskConfig:
     # jaws and the lift change which parts of the markers are seen (estimates off by 3-8 mm before vs after).
     verify_tolerance_m: Float = Field(0.005, ge=1e-4, le=0.05)
     replan_wait_s: Float = Field(0.5, ge=0.0, le=60.0)  # after an unreachable plan
+    # Correct at the end of the move (Paradis et al. 2021's intermittent visual servoing; docs/tool-feedback.md):
+    # at the pre-grasp, `pregrasp_settle_s` after arriving, the grasp is planned again on the newest estimate
+    # (with tool feedback: in the frame corrected at this very configuration, 15 mm from the grasp). 0.3 s
+    # is ~7 frames at 25 Hz: the correction's bounded steps (0.5 mm a frame, configs/estimation.yaml) absorb
+    # the follow-to-pre-grasp change of the lumped error. A new grasp more than `replan_max_shift_m` from the
+    # first (5 mm: beyond the lumped error's plausible change over 15 mm of travel) is not trusted and the
+    # first plan stands (logged); so does the first plan if no valid estimate comes within 1 s.
+    replan_at_pregrasp: Bool = False
+    pregrasp_settle_s: Float = Field(0.3, ge=0.0, le=10.0)
+    replan_max_shift_m: Float = Field(0.005, ge=0.0, le=0.05)
     follow_timeout_s: Float = Field(120.0, ge=0.1, le=3600.0)
     motion_timeout_s: Float = Field(20.0, ge=0.1, le=3600.0)  # each trajectory state
 

@@ -290,3 +290,36 @@ def test_verify_falls_back_to_the_estimate_since_planning(psm: PSM) -> None:
     run(task, psm, script, 30.0)
     assert states(task)[-1] == "done"
     assert "before the lift: since planning" in task.transitions[-2].reason
+
+
+@pytest.mark.parametrize(("shift_m", "replanned"), [(0.002, True), (0.008, False)])
+def test_replan_at_pregrasp_takes_the_new_estimate_within_its_bound(psm: PSM, shift_m: float,
+                                                                    replanned: bool) -> None:
+    """`replan_at_pregrasp`: the needle seen 2 mm elsewhere once the arm is at the pre-grasp (a corrected
+    frame) is grasped there; 8 mm (beyond `replan_max_shift_m`, 5 mm) is not trusted: the first plan stands."""
+    task = make_task(psm, replan_at_pregrasp=True)
+    moved = CENTRE_RC + np.array([shift_m, 0.0, 0.0])
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        at_pregrasp = task.state is TaskState.PREGRASP and task._traj is not None and (
+            t >= task._traj_t0 + task._traj.duration)
+        later = task.state not in (TaskState.FOLLOW, TaskState.PLAN, TaskState.PREGRASP)
+        return estimate(t, moved if at_pregrasp or later else CENTRE_RC)
+
+    outs = run(task, psm, script, 8.0)
+    at_close = next(o for o in outs if o.state is TaskState.CLOSE)
+    target = moved if replanned else CENTRE_RC
+    np.testing.assert_allclose(psm.fk(at_close.q)[:3, 3], target, atol=1e-9)
+    reason = next(tr.reason for tr in task.transitions if tr.target is TaskState.GRASP)
+    assert ("re-planned" in reason) is replanned
+    assert ("the first plan" in reason) is not replanned
+    t_arrived = next(tr.t for tr in task.transitions if tr.target is TaskState.GRASP)
+    t_pregrasp = next(tr.t for tr in task.transitions if tr.target is TaskState.PREGRASP)
+    assert t_arrived - t_pregrasp >= task.cfg.pregrasp_settle_s  # it waited at the pre-grasp
+
+
+def test_without_replan_the_pregrasp_goes_straight_on(psm: PSM) -> None:
+    task = make_task(psm)
+    run(task, psm, grasped_script(psm), 30.0)
+    reason = next(tr.reason for tr in task.transitions if tr.target is TaskState.GRASP)
+    assert reason == "at pre-grasp"
