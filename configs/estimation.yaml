@@ -157,3 +157,71 @@ estimation:
     # No samples within 0.6 mm of a band or an end of the wire (a band's sleeve ends and the cut wire ends
     # shade the profile).
     band_margin: 0.0006
+  # Tool feedback (issue 15; docs/estimation.md, "Tool feedback: the lumped-error filter"): the orange
+  # bands painted on the instrument (configs/psm_lnd400006.yaml `tool_features`, drawn by the sim with
+  # `arm.tool_bands: true`) and the filter on the lumped error T_corr between nominal FK and the cameras.
+  tool:
+    detector:
+      colour_order: bgr
+      # The bands' rgba (0.95, 0.65, 0.05) is OpenCV hue 20 (40 deg) at every shade (cv2 on 242/166/13
+      # scaled by 0.25..1: 20); 2-level pixel noise moves it ~1.5 levels at value 60. 16-24 keeps 2x that
+      # margin and stays clear of the needle's green (35-85) and of tissue reds (0-15, 165-179).
+      hue_min: 16
+      hue_max: 24
+      # Saturation >= 90/255 as for the needle: the band is ~240; the grey shaft, the steel jaws and
+      # specular highlights are < 40.
+      saturation_min: 90
+      # Value >= 40/255: below it hue is noise (the needle detector's reason).
+      value_min: 40
+      # The smallest band (clevis: 3 x 4.2 mm) covers ~10 x 13 px = 130 px at 250 mm (f = 800 px); 20 px
+      # drops noise specks and the anti-aliased fringes of orange-ish edges.
+      min_area_px: 20
+      # Only for a full-image search (the tool detector searches windows around FK's prediction: unused).
+      max_candidates: 12
+    # Centroid noise per coordinate [px]: the needle markers' 0.3 px (tracker.pixel_sigma) plus the error
+    # of the visible-band centroid model on 20-60 px blobs (specular highlights, anti-aliased edges; not yet
+    # measured on MuJoCo renders: to be measured when the sim paints the bands).
+    pixel_sigma: 0.5
+    # Per-feature Mahalanobis gate: chi-square at 99.99 % (18.4 for one view, 23.5 for a stereo feature),
+    # the needle filter's: a good feature is refused once in 10^4.
+    gate_probability: 0.9999
+    # Association gate radius around each predicted centroid, from the innovation covariance at the gate
+    # probability, but never narrower than 8 px (~1.2 mm at 120 mm: a band whose model centroid is a few
+    # px off, e.g. a joint reading a frame off the capture, is still associated and left to the filter's
+    # gate, where it is counted) nor wider than 80 px (12 mm at 120 mm, about the plausibility bound; the
+    # two shaft bands are 20 mm ~ 130 px apart, so nearest-neighbour association stays unambiguous).
+    gate_min_px: 8.0
+    gate_max_px: 80.0
+    # Extra border of each search window beyond gate + the band's predicted half-extent [px].
+    window_margin_px: 4
+    # The band's predicted area (its visible surface, estimation/tool_bands.py) is within ~20 % (a few
+    # degrees of orientation error, anti-aliased edges half-counted): a blob above 1.6x has fused with
+    # another band or an orange object (MERGED); below 0.7x the band is > 30 % covered by the needle or a
+    # jaw and its centroid is off by > 15 % of its 3 mm (~3 px at 120 mm, 6 sigma): PARTIAL. Neither used.
+    merged_area_ratio: 1.6
+    partial_area_ratio: 0.7
+    # Random walk of the error at the features' pivot: backlash taken up and deflection changing with
+    # load drift over seconds. 5e-8 m^2/s is 0.5 mm (1 sigma) in 5 s (0.22 mm in 1 s); 1.5e-5 rad^2/s is
+    # 0.5 deg in 5 s. With 0.5 px centroids this averages depth (~1.5 mm per frame from the 5 mm
+    # baseline) over ~1 s instead of following each frame's noise (tests/estimation/test_lumped_error.py).
+    position_psd: 5.0e-8
+    rotation_psd: 1.5e-5
+    # Initial 1-sigma error of the nominal chain: 5 mm covers the SRC-level preset's tip errors (3.8 mm
+    # mean, 5.7 mm max) and 1-2 sigma of the robustness sweep's 3-10 mm T_rc_ws displacement; 5 deg its
+    # +-5 deg joint errors.
+    initial_position_std: 0.005
+    initial_rotation_std: 0.087
+    # Bounded steps: one update moves the correction by at most 0.5 mm and 0.5 deg (larger steps are
+    # scaled down, counted). The initial 5 mm / 5 deg is taken up in ~10 frames (0.4 s at 25 Hz), while a
+    # wrong association that passed the gates moves the grasp by at most 0.5 mm before the next frames
+    # outvote it.
+    max_step_m: 0.0005
+    max_step_rad: 0.0087
+    # The issue's plausibility bound: a correction beyond 15 mm or 10 deg (~3 sigma / 2 sigma of the
+    # initial error) is refused with status IMPLAUSIBLE, the correction unchanged, the task holds.
+    plausible_position_m: 0.015
+    plausible_rotation_rad: 0.1745
+    # LOST after 3 s without an accepted update: the needle held in the jaws may hide the clevis band
+    # through the grasp check (servo.task: 2.8 s, filter.reacquire_timeout's reason); the random walk
+    # has by then grown by sqrt(q t) = 0.39 mm and 0.39 deg, still within the 0.5 mm / 1 deg target.
+    lost_timeout: 3.0

@@ -106,3 +106,33 @@ safety:
 
 # The dVRK's simulated homing: all joints 0, insertion 0.12 m.
 home: [0.0, 0.0, 0.12, 0.0, 0.0, 0.0]
+
+# Tool features (issue 15, docs/psm.md "Tool features"): orange-yellow bands painted on the instrument, which
+# the endoscope sees, so the lumped error between nominal FK and the images can be estimated. Each is a
+# band of length_m along `axis`, diameter_m across, centred at centre_m, in the MDH frame of the joint
+# `link` (planner.kinematics.PSM.link_frames). The sim paints them (sim_bridge/psm_mjcf.py, only with
+# `arm.tool_bands: true`) and the estimator's model reads them: both from this list.
+# Geometry they sit on (sim_bridge/psm_mjcf.py `_link_visuals`, docs/psm.md "Shaft geometry"): the shaft is
+# z of tool_roll's frame, whose origin is the wrist-pitch axis; the drawn shaft (8.4 mm, SHAFT_RADIUS)
+# ends 3 mm before it, at z = -0.003 m. The clevis (4.0 mm, WRIST_RADIUS) runs in wrist_pitch's frame
+# from its origin to the wrist-yaw axis at (a of wrist_yaw = 0.0091 m, 0, 0).
+# Drawn diameter = the geom's + 0.2 mm, so the band sits on its surface; length 3 mm (issue 15's design).
+tool_features:
+  - name: shaft_distal
+    link: tool_roll
+    centre_m: [0.0, 0.0, -0.008]     # [m] 5 mm behind the shaft's wrist end (z = -0.003)
+    axis: [0.0, 0.0, 1.0]            # the shaft's axis (z of tool_roll's frame)
+    length_m: 0.003                  # [m]
+    diameter_m: 0.0086               # [m] shaft 8.4 mm + 0.2 mm
+  - name: shaft_proximal
+    link: tool_roll
+    centre_m: [0.0, 0.0, -0.028]     # [m] 20 mm behind shaft_distal: a baseline along the shaft
+    axis: [0.0, 0.0, 1.0]
+    length_m: 0.003                  # [m]
+    diameter_m: 0.0086               # [m] shaft 8.4 mm + 0.2 mm
+  - name: clevis
+    link: wrist_pitch
+    centre_m: [0.00455, 0.0, 0.0]    # [m] mid-clevis: half of wrist_yaw's a (0.0091 m) along x
+    axis: [1.0, 0.0, 0.0]            # along the clevis (x of wrist_pitch's frame, toward the yaw axis)
+    length_m: 0.003                  # [m]
+    diameter_m: 0.0042               # [m] clevis 4.0 mm + 0.2 mm

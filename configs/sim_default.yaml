@@ -60,6 +60,10 @@ arm:
   # Add kv * (command velocity) to every servo, the velocity being the finite difference of successive
   # servo_jp commands: removes the ramp-following lag of a pure PD (as the dVRK's PID + feed-forward do).
   velocity_feedforward: true
+  # Paint the tool features of the kinematic config (tool_features: orange-yellow bands on the shaft and the
+  # wrist clevis, issue 15; docs/psm.md "Tool features") for the tool-feedback estimator. Off: no band geoms
+  # exist and the renders are as before.
+  tool_bands: false
   jaw:
     blade_width: 0.002       # [m] the LND blade is ~2-2.5 mm wide
     blade_thickness: 0.001   # [m]

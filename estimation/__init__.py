@@ -15,6 +15,10 @@ One concept per module:
   the still decision and still pose, and the pipeline (stereo pair + timestamp -> `state.NeedleEstimate`,
   which `NeedleEstimate.predicted_to` predicts to the time of use), with its steps `track_update` (a
   tracked frame's checked, flip-gated filter update) and `still_batch` (the still pose of a track);
+- `tool_bands`, `tool_features`, `tool_correction`, `lumped_error`: tool feedback (issue 15): the image of a
+  painted tool band, the orange bands' detection and association near their predicted pixels, and the
+  error-state EKF on the lumped error ``T_corr`` between nominal FK and the cameras (docs/estimation.md,
+  "Tool feedback: the lumped-error filter");
 - `synthetic`: rendered test scenes (speed and accuracy figures: `experiments.bench`).
 
 From the project's other packages it imports only planner's pure maths and roots (`planner.frames`,

@@ -26,6 +26,7 @@ S = Annotated[Float, Unit("s")]
 Px = Annotated[Float, Unit("px")]
 MPerS = Annotated[Float, Unit("m/s")]
 IntPx = Annotated[Int, Unit("px")]
+Rad = Annotated[Float, Unit("rad")]
 
 
 def load_section(cls: type[T], data: object, where: str) -> T:
@@ -43,7 +44,8 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
 
 @config_dataclass
 class DetectorConfig:
-    """Green-marker segmentation (HSV thresholds in OpenCV's 8-bit units: hue 0-179 = degrees / 2)."""
+    """Colour-band segmentation (HSV thresholds in OpenCV's 8-bit units: hue 0-179 = degrees / 2): the
+    needle's green markers (`detector`) and, with other thresholds, the tool's orange bands (`tool.detector`)."""
 
     colour_order: Literal["bgr", "rgb"]
     hue_min: Annotated[Int, Field(ge=0, le=179)]
@@ -174,6 +176,45 @@ class ExposureConfig:
 
 
 @config_dataclass
+class ToolConfig:
+    """Tool feedback (issue 15; docs/estimation.md, "Tool feedback: the lumped-error filter").
+
+    The orange bands' detector (`estimation.tool_features`): `detector`'s HSV thresholds; a feature is
+    searched within a gate of `gate_probability` around its predicted centroid, `gate_min_px`..`gate_max_px`
+    wide, in a window `window_margin_px` larger than gate + the band's predicted half-extent; its blob is
+    MERGED above `merged_area_ratio` x, PARTIAL below `partial_area_ratio` x the band's predicted area.
+
+    The lumped-error filter on ``T_corr`` (`estimation.lumped_error`): centroid noise `pixel_sigma`; the
+    per-feature Mahalanobis gate at `gate_probability`; random-walk spectral densities `position_psd` and
+    `rotation_psd` of the error at the features' pivot; the initial standard deviations; the largest move of
+    one update (`max_step_m`, `max_step_rad`); the plausibility bound of the correction
+    (`plausible_position_m`, `plausible_rotation_rad`); LOST after `lost_timeout` without an accepted update.
+    """
+
+    detector: DetectorConfig
+    pixel_sigma: Annotated[Px, Field(gt=0.0, le=10.0)]
+    gate_probability: Annotated[Float, Field(gt=0.5, lt=1.0)]
+    gate_min_px: Annotated[Px, Field(ge=1.0, le=500.0)]
+    gate_max_px: Annotated[Px, Field(ge=1.0, le=2000.0)]
+    window_margin_px: Annotated[IntPx, Field(ge=0, le=500)]
+    merged_area_ratio: Annotated[Float, Field(ge=1.0, le=100.0)]
+    partial_area_ratio: Annotated[Float, Field(ge=0.0, le=1.0)]
+    position_psd: Annotated[Float, Unit("m^2/s"), Field(gt=0.0, le=1e-2)]
+    rotation_psd: Annotated[Float, Unit("rad^2/s"), Field(gt=0.0, le=1.0)]
+    initial_position_std: Annotated[M, Field(gt=0.0, le=0.1)]
+    initial_rotation_std: Annotated[Rad, Field(gt=0.0, le=1.0)]
+    max_step_m: Annotated[M, Field(gt=0.0, le=0.1)]
+    max_step_rad: Annotated[Rad, Field(gt=0.0, le=1.0)]
+    plausible_position_m: Annotated[M, Field(gt=0.0, le=0.1)]
+    plausible_rotation_rad: Annotated[Rad, Field(gt=0.0, le=1.6)]
+    lost_timeout: Annotated[S, Field(gt=0.0, le=60.0)]
+
+    def __post_init__(self) -> None:
+        if self.gate_min_px > self.gate_max_px:
+            raise ConfigError("gate_min_px", self.gate_min_px, f"<= gate_max_px = {self.gate_max_px}")
+
+
+@config_dataclass
 class EstimationConfig:
     """The whole `configs/estimation.yaml`."""
 
@@ -189,6 +230,8 @@ class EstimationConfig:
     # Frames whose images are blown out or too dark are not searched (the filter coasts, counted); None =
     # no test (the shipped behaviour: such frames find no markers and coast anyway, uncounted).
     exposure: ExposureConfig | None = None
+    # Tool feedback (issue 15): the orange bands' detector and the lumped-error filter; None = not configured.
+    tool: ToolConfig | None = None
 
     def __post_init__(self) -> None:
         if self.features != "markers" and self.wire is None:

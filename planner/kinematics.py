@@ -43,6 +43,11 @@ class PSM:
         self._pinocchio: PinocchioPSM | None = None
         self._lower_list: list[float] = self.lower.tolist()
         self._upper_list: list[float] = self.upper.tolist()
+        # Tool features (issue 15): the link index of each and its centre and axis in that link's frame.
+        self.tool_feature_names: tuple[str, ...] = tuple(f.name for f in params.tool_features)
+        self._feature_link = np.array([self.joint_names.index(f.link) for f in params.tool_features], dtype=int)
+        self._feature_centre = np.array([f.centre_m for f in params.tool_features]).reshape(-1, 3)
+        self._feature_axis = np.array([f.axis for f in params.tool_features]).reshape(-1, 3)
 
     @classmethod
     def default(cls) -> PSM:
@@ -83,6 +88,17 @@ class PSM:
         T = self._link_frames(qv)[-1].copy()
         T[:3, :3] = T[:3, :3] @ self.R_6_tip
         return T
+
+    def tool_feature_points(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Nominal centres of the tool features (`PSMParams.tool_features`) in ``/rc`` at `q`, shape (m, 3) [m],
+        in the config's order ((0, 3) when it has none)."""
+        frames = self._link_frames(as_vector(q, self.n_joints, "q"))[self._feature_link]
+        return np.einsum("kij,kj->ki", frames[:, :3, :3], self._feature_centre) + frames[:, :3, 3]
+
+    def tool_feature_axes(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Unit axes of the tool features' bands in ``/rc`` at `q`, shape (m, 3)."""
+        frames = self._link_frames(as_vector(q, self.n_joints, "q"))[self._feature_link]
+        return np.einsum("kij,kj->ki", frames[:, :3, :3], self._feature_axis)
 
     def jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
         """Geometric Jacobian (6, n): rows ``[v_tip; omega]`` in ``/rc``, per unit joint velocity."""

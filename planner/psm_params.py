@@ -16,6 +16,7 @@ from pydantic import AfterValidator, Field
 
 from planner.errors import ConfigError
 from planner.schema import Float, Str, config_dataclass, float_array, read_yaml, validate
+from planner.tool_features import ToolFeature, check_feature_links
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_PSM_CONFIG = CONFIG_DIR / "psm_lnd400006.yaml"
@@ -87,7 +88,8 @@ class SafetySpec:
 @config_dataclass
 class PSMParams:
     """Everything kinematic about one PSM + tool. `R_6_tip` (the file's ``tool_tip_rotation``) is the fixed
-    last-DH-frame-to-tip rotation, `q_home` (``home``) the home joint vector; both arrays are read-only."""
+    last-DH-frame-to-tip rotation, `q_home` (``home``) the home joint vector; both arrays are read-only.
+    `tool_features`: the painted bands on the tool (issue 15, docs/psm.md); empty when the file has none."""
 
     name: Str
     joints: Annotated[tuple[JointSpec, ...], Field(min_length=1)]
@@ -95,6 +97,7 @@ class PSMParams:
     jaw: JawSpec
     safety: SafetySpec
     q_home: Annotated[Vector, Field(validation_alias="home")]
+    tool_features: tuple[ToolFeature, ...] = ()
 
     def __post_init__(self) -> None:
         names = [j.name for j in self.joints]
@@ -105,6 +108,7 @@ class PSMParams:
         for i, (j, v) in enumerate(zip(self.joints, self.q_home, strict=True)):
             if not j.lower <= v <= j.upper:
                 raise ConfigError(f"home[{i}]", float(v), f"a value within {j.name}'s limits [{j.lower}, {j.upper}]")
+        check_feature_links(self.tool_features, tuple(names))
 
     @property
     def n_joints(self) -> int:

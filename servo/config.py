@@ -109,6 +109,10 @@ class DLSConfig:
 class ServoConfig:
     # The dVRK teleoperation loop rate (docs/psm.md); the MPC must fit in the 1 ms period.
     control_rate_hz: Float = Field(1000.0, ge=10.0, le=10_000.0)
+    # Tool feedback (issue 15, docs/tool-feedback.md): the trial's loop corrects the calibration from the
+    # tool's bands seen in the images (experiments/trial/tool_feedback.py); the laws here are unchanged.
+    # Needs the sim's arm.tool_bands and the estimation config's `tool` section.
+    tool_feedback: Bool = False
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
     mpc: MPCConfig = Field(default_factory=MPCConfig)
     dls: DLSConfig = Field(default_factory=DLSConfig)

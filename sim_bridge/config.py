@@ -141,6 +141,9 @@ class ArmConfig:
     dampratio: Positive  # damping ratio of every position servo [-] (MuJoCo computes kv from it)
     velocity_feedforward: Bool  # add kv * (finite-difference command velocity) to the servo
     jaw: JawDynamics
+    # Paint the kinematic config's `tool_features` (orange-yellow bands, issue 15) on the shaft and wrist.
+    # Off by default: the renders, hence every trial record, stay as they were (docs/psm.md "Tool features").
+    tool_bands: Bool = False
 
     @model_validator(mode="before")
     @classmethod

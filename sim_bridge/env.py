@@ -64,6 +64,7 @@ from sim_bridge.psm_mjcf import (  # noqa: E402
     JAW_SERVO,
     TIP_SITE,
     hide_collision_proxies,
+    link_body,
 )
 from sim_bridge.reality_gap import JointGap  # noqa: E402
 from sim_bridge.robosuite_models import (  # noqa: E402
@@ -244,6 +245,8 @@ class PsmNeedleEnv(ManipulationEnv):
             needle_geoms=frozenset(g for g in range(m.ngeom) if m.geom_bodyid[g] == needle_body),
             jaw_geoms=tuple(sorted(int(m.geom(gprefix + g).id) for g in JAW_GEOMS)),  # type: ignore[arg-type]
             grasper_body=int(m.body(GRASPER_BODY).id), weld_id=int(m.equality(ASSISTANT_WELD).id),
+            tool_feature_bodies=tuple(int(m.body(prefix + link_body(f.link)).id)
+                                      for f in self._build.params.tool_features),
         )
 
     def _reset_internal(self) -> None:

@@ -10,11 +10,12 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.frames import inverse, transform
+from planner.frames import apply, inverse, transform
+from planner.tool_features import ToolFeature
 from sim_bridge.camera_model import StereoRig
 from sim_bridge.config import SimConfig
 from sim_bridge.contacts import ContactLog, ContactSummary, jaw_needle_contacts
-from sim_bridge.errors import InvalidCommand
+from sim_bridge.errors import InvalidCommand, SimStateError
 from sim_bridge.grasper import AssistantGrasper
 from sim_bridge.handles import BenchIds, KinematicsSync, MjHandles, SimTime
 from sim_bridge.needle import NeedleGeometry
@@ -27,7 +28,10 @@ class GroundTruth:
     """Reads the TRUE state through the MuJoCo handles, refreshing the kinematics first (`kinematics`)."""
 
     def __init__(self, mj: MjHandles, ids: BenchIds, kinematics: KinematicsSync, cfg: SimConfig,
-                 grasper: AssistantGrasper, clock: SimTime, contacts: ContactLog | None = None) -> None:
+                 grasper: AssistantGrasper, clock: SimTime, contacts: ContactLog | None = None,
+                 tool_features: tuple[ToolFeature, ...] = ()) -> None:
+        """`tool_features`: the kinematic config's (`PSMParams.tool_features`), in the order of
+        ``ids.tool_feature_bodies``."""
         self._mj = mj
         self._ids = ids
         self._kinematics = kinematics
@@ -37,6 +41,11 @@ class GroundTruth:
         self.needle_geometry = NeedleGeometry.from_config(cfg.needle)
         self.rig: StereoRig = StereoRig.from_config(cfg.camera)
         self.T_world_ws: Array = cfg.workspace.T_world_ws.copy()
+        if len(tool_features) != len(ids.tool_feature_bodies):
+            raise SimStateError(f"{len(tool_features)} tool features for {len(ids.tool_feature_bodies)} resolved "
+                                "link bodies: expected the features of the PSM params the env was built from")
+        self.tool_feature_names: tuple[str, ...] = tuple(f.name for f in tool_features)
+        self._feature_centres = [f.centre_m for f in tool_features]
         self._board_bodies = {"stereo": mj.model.body(STEREO_BOARD).id, "extrinsic": mj.model.body(EXTRINSIC_BOARD).id}
 
     @property
@@ -85,6 +94,14 @@ class GroundTruth:
     def marker_pixels(self, side: str) -> Array:
         """(3, 2) true projections of the marker centres in the `side` image [px]."""
         return self.rig.project(self.marker_points_world(), side)[0]
+
+    def tool_feature_points_world(self) -> Array:
+        """(m, 3) TRUE centres [m] of the tool features (`tool_feature_names` order) in the world, from the
+        link bodies' poses: the true joints, so the reality gap is in them; (0, 3) without features."""
+        out = np.empty((len(self._feature_centres), 3))
+        for k, (body, c) in enumerate(zip(self._ids.tool_feature_bodies, self._feature_centres, strict=True)):
+            out[k] = apply(self._body(body), c)
+        return out
 
     def T_world_camera(self, side: str) -> Array:
         return self.rig.T_world_left if side == "left" else self.rig.T_world_right

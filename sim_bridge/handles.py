@@ -51,6 +51,9 @@ class BenchIds:
     jaw_geoms: tuple[int, int]  # blade a, blade b (the collision pads)
     grasper_body: int
     weld_id: int  # the assistant's hold
+    # The link body holding each of the kinematic config's `tool_features`, in its order (ground truth of
+    # the bands, drawn or not: `sim_bridge.ground_truth.GroundTruth.tool_feature_points_world`).
+    tool_feature_bodies: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("arm_qpos_adr", "arm_dof_adr", "arm_ctrl", "jaw_qpos_adr", "jaw_dof_adr", "servo_kp",

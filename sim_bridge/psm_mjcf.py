@@ -9,6 +9,9 @@ The root body ``base`` sits at the RCM; the body ``right_hand`` is the tool-tip 
 its y-z plane, ``jaw = q_blade_a + q_blade_b``) are a separate gripper MJCF, as robosuite wants.
 Actuators: one MuJoCo position servo per arm joint and one for the jaw tendon (see `jaw_element`).
 
+Tool bands (issue 15): with ``arm.tool_bands`` each of the kinematic config's `tool_features` is drawn as an
+orange-yellow visual cylinder named `tool_band_geom` on its link's body (docs/psm.md, "Tool features").
+
 Collision: the jaw blades collide (contype `JAW_BITS`), with the needle and the boards; every other arm geom
 is visual (group 1, no contacts). With ``contact.tool_collisions`` the shaft, the wrist clevis and the jaw
 pulley get collision proxies (group 0, named ``*_collision``, hidden in the images by
@@ -25,7 +28,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from planner.errors import ConfigError
-from planner.frames import quat_wxyz
+from planner.frames import frame_from_z_x, quat_wxyz
 from planner.mdh import link_entries
 from planner.psm_params import JointType, PSMParams
 from sim_bridge.config import ArmConfig, ContactConfig, JawDynamics
@@ -63,6 +66,20 @@ WRIST_RADIUS = 0.002  # [m] visual clevis
 ARM_RGBA = "0.25 0.27 0.30 1"
 SHAFT_RGBA = "0.12 0.12 0.13 1"
 JAW_RGBA = "0.72 0.72 0.74 1"
+# Orange-yellow (OpenCV hue ~20): far from the needle's green and with blue - red < 0, so neither the marker
+# nor the wire detector fires on it (issue 15's design; docs/psm.md "Tool features").
+TOOL_BAND_RGBA = "0.95 0.65 0.05 1"
+TOOL_BAND_PREFIX = "tool_band_"  # + the feature's name; robosuite adds its robot prefix in front
+
+
+def link_body(joint: str) -> str:
+    """The name of the body whose frame is the MDH frame after `joint` (before robosuite's prefix)."""
+    return f"{joint}_link"
+
+
+def tool_band_geom(feature: str) -> str:
+    """The name of a tool feature's band geom (before robosuite's prefix)."""
+    return TOOL_BAND_PREFIX + feature
 
 
 def _fmt(values: object) -> str:
@@ -98,10 +115,13 @@ def hide_collision_proxies(model: object) -> None:
 
 
 def check_arm_config(params: PSMParams, arm: ArmConfig) -> None:
-    """The dynamics config must name exactly the kinematic config's joints, in chain order."""
+    """The dynamics config must name exactly the kinematic config's joints, in chain order; painted tool bands
+    need tool features to paint."""
     names = tuple(j.name for j in params.joints)
     if arm.link_names != names:
         raise ConfigError("arm.links", list(arm.link_names), f"one entry per joint, in chain order: {list(names)}")
+    if arm.tool_bands and not params.tool_features:
+        raise ConfigError("arm.tool_bands", True, f"false: the kinematic config {params.name!r} has no tool_features")
 
 
 def arm_element(params: PSMParams, arm: ArmConfig, contact: ContactConfig | None = None) -> ET.Element:
@@ -118,7 +138,7 @@ def arm_element(params: PSMParams, arm: ArmConfig, contact: ContactConfig | None
     placements = [_placement(j) for j in params.joints]
     for i, (spec, dyn) in enumerate(zip(params.joints, arm.links, strict=True)):
         T = placements[i]
-        body = ET.SubElement(parent, "body", name=f"{spec.name}_link", pos=_fmt(T[:3, 3]),
+        body = ET.SubElement(parent, "body", name=link_body(spec.name), pos=_fmt(T[:3, 3]),
                              quat=_fmt(quat_wxyz(T[:3, :3])), gravcomp="1")
         ET.SubElement(body, "joint", name=spec.name, type="slide" if prismatic[i] else "hinge", axis="0 0 1",
                       pos="0 0 0", range=_fmt((spec.lower, spec.upper)), limited="true",
@@ -129,6 +149,8 @@ def arm_element(params: PSMParams, arm: ArmConfig, contact: ContactConfig | None
                       forcelimited="true", forcerange=_fmt((-dyn.force_limit, dyn.force_limit)))
         _link_visuals(body, params, i, placements, contact if contact is not None and contact.tool_collisions
                       else None)
+        if arm.tool_bands:
+            _tool_bands(body, params, spec.name)
         parent = body
     tip = ET.SubElement(parent, "body", name=EEF_BODY, pos="0 0 0", quat=_fmt(quat_wxyz(params.R_6_tip)))
     ET.SubElement(tip, "site", name="right_center", pos="0 0 0", size="0.0005", rgba="0 1 0 0", group="3")
@@ -176,6 +198,21 @@ def _link_visuals(body: ET.Element, params: PSMParams, i: int, placements: list[
         ET.SubElement(body, "geom", name="jaw_pulley", type="cylinder", size=_fmt([0.0018, 0.0012]),
                       rgba=JAW_RGBA, **visual)
         _proxy(body, contact, "jaw_pulley", type="cylinder", size=_fmt([0.0018, 0.0012]))
+
+
+def _tool_bands(body: ET.Element, params: PSMParams, joint: str) -> None:
+    """The bands of the tool features held by `joint`'s frame: visual cylinders (group 1, no contacts) of the
+    feature's diameter and length, along its axis, centred on its centre."""
+    for f in params.tool_features:
+        if f.link == joint:
+            # pos + quat, not fromto: the geom's z axis is then the feature's axis itself, sign included.
+            R = frame_from_z_x(f.axis, np.eye(3)[int(np.argmin(np.abs(f.axis)))])
+            if R is None:  # cannot happen for a unit axis (ToolFeature checks) and the basis vector least along it
+                raise ConfigError(f"tool_features.{f.name}.axis", f.axis.tolist(), "a unit vector")
+            ET.SubElement(body, "geom", name=tool_band_geom(f.name), type="cylinder",
+                          size=_fmt([0.5 * f.diameter_m, 0.5 * f.length_m]), pos=_fmt(f.centre_m),
+                          quat=_fmt(quat_wxyz(R)), rgba=TOOL_BAND_RGBA, contype="0", conaffinity="0", group="1",
+                          mass="0")
 
 
 def jaw_element(params: PSMParams, jaw: JawDynamics, contact: ContactConfig) -> ET.Element:

@@ -86,7 +86,8 @@ class SimWorld:
         # Every unplanned contact, per tick (ground truth for the record: `GroundTruth.unplanned_contacts`).
         self.contacts = ContactLog(mj, ids, lambda: self.grasper.is_holding,
                                    lambda: float(self.arm.jaw.setpoint_js().position[0]))
-        self.ground_truth = GroundTruth(mj, ids, self._kinematics, cfg, self.grasper, self._ticks, self.contacts)
+        self.ground_truth = GroundTruth(mj, ids, self._kinematics, cfg, self.grasper, self._ticks, self.contacts,
+                                        tool_features=self.params.tool_features)
         self._camera: SimCamera | None = None
         self.episode_seed: int | None = None  # see `reset`
         self._closed = False

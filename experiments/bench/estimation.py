@@ -188,16 +188,18 @@ RENDER_SIM_CONFIG = "sim_gap.yaml"
 RENDER_EPISODE_SEED = 0
 
 
-@lru_cache(maxsize=2)
-def mujoco_sequence(n_frames: int) -> tuple[StereoRig, tuple[tuple[NDArray[np.uint8], NDArray[np.uint8], float], ...]]:
+@lru_cache(maxsize=4)
+def mujoco_sequence(n_frames: int, painted: bool = True) -> tuple[StereoRig, tuple[tuple[NDArray[np.uint8],
+                                                                                       NDArray[np.uint8], float], ...]]:
     """`n_frames` streamed MuJoCo stereo pairs (RGB) of the FOLLOW scene and the sim's true rig (a shortcut
-    for timing: the calibrated rig costs the same per frame)."""
+    for timing: the calibrated rig costs the same per frame); the bands unpainted unless `painted`."""
     from experiments.estimation_accuracy import true_rig
     from experiments.render_sequences import Scenario, render_sequence
+    from experiments.trial.sim import painted_for
     from sim_bridge.config import load_sim_config
     from sim_bridge.world import SimWorld
 
-    sim_cfg = load_sim_config(RENDER_SIM_CONFIG)
+    sim_cfg = painted_for(load_sim_config(RENDER_SIM_CONFIG), "markers" if painted else "wire")
     sc = Scenario(name="follow_wander", kind="follow", depth_m=0.12, tilt_deg=20.0,
                   duration_s=(n_frames + 2) / RATE_HZ)
     with SimWorld(sim_cfg) as world:
@@ -207,23 +209,25 @@ def mujoco_sequence(n_frames: int) -> tuple[StereoRig, tuple[tuple[NDArray[np.ui
 
 def rendered_perception_items(n_frames: int) -> list[Item]:
     """Stereo pair -> filtered needle estimate on MuJoCo renders (640x480, sim_gap.yaml's noise, drops and
-    latency), with ``features: markers`` and ``features: markers+wire`` (issue 14: markers+wire <= 5 ms
-    median, 15 ms p99). Like `perception_items`, frame by frame from the first (full-image
-    initialisation) frame on, no warm-up. Count: 1 per frame with a pose (TRACKING or COASTING), -1 if LOST."""
+    latency), with ``features: markers``, ``markers+wire`` and ``wire`` (issue 14: markers+wire <= 5 ms
+    median, 15 ms p99; the markerless ``wire``, on renders without bands, <= 10 / 25 ms). Like
+    `perception_items`, frame by frame from the first (full-image initialisation) frame on, no warm-up.
+    Count: 1 per frame with a pose (TRACKING or COASTING), -1 if LOST."""
     from estimation.pipeline import NeedlePipeline
     from estimation.state import TrackStatus
 
-    rig, seq = mujoco_sequence(n_frames)
     base = EstimationConfig.from_yaml()
     items = []
     for features, name in (("markers", "perception_markers_640x480"),
-                           ("markers+wire", "perception_markers_wire_640x480")):
+                           ("markers+wire", "perception_markers_wire_640x480"),
+                           ("wire", "perception_wire_640x480")):
+        rig, seq = mujoco_sequence(n_frames, painted=features != "wire")  # markerless: no bands drawn
         config = replace(base, features=features, detector=replace(base.detector, colour_order="rgb"))
         pipe = NeedlePipeline(rig, NeedleModel.from_yaml(), config)
         item = Item(name, f"MuJoCo stereo pair -> filtered needle estimate, 640x480, features: {features}", no_call,
                     unit="ms", count_name="frames_with_pose", max_n=len(seq), warmup_n=0)
 
-        def call(i: int, pipe: NeedlePipeline = pipe, item: Item = item) -> None:
+        def call(i: int, pipe: NeedlePipeline = pipe, item: Item = item, seq: tuple = seq) -> None:
             left, right, t = seq[i % len(seq)]
             est = pipe.process(left, right, t)
             item.counts.append(-1 if est.status is TrackStatus.LOST else 1)

@@ -79,7 +79,7 @@ GROUPS = (
     Group(("control_step",), lambda r: [control_step_item(r.psm, r.repeats)]),
     Group(("grasp_plan",), lambda r: grasp_items(r.seed, QUICK_GRASP_CASES if r.quick else FULL_GRASP_CASES)),
     Group(("perception_640x480", "perception_1280x1024"), lambda r: perception_items(r.seed, r.n_frames)),
-    Group(("perception_markers_640x480", "perception_markers_wire_640x480"),
+    Group(("perception_markers_640x480", "perception_markers_wire_640x480", "perception_wire_640x480"),
           lambda r: rendered_perception_items(r.n_frames)),
     Group(("marker_detection_640x480", "triangulation_3pts", "kf_step"),
           lambda r: [detection_item(r.seed, r.n_frames), triangulation_item(r.seed, r.n_inputs),

@@ -21,6 +21,7 @@ from estimation.pipeline import NeedlePipeline
 from estimation.state import NeedleEstimate
 from experiments.assistant import AssistantScript
 from experiments.trial.compute import ComputeLatency, PerceptionQueue
+from experiments.trial.tool_feedback import ToolFeedback
 from servo.task import TERMINAL, PickupTask, TaskOutput, TaskState
 from sim_bridge.interfaces import ArmInterface, CameraInterface, ClockInterface, StereoFrame
 
@@ -61,8 +62,10 @@ class Episode:
 
     def __init__(self, arm: ArmInterface, camera: CameraInterface, clock: ClockInterface,
                  pipeline: NeedlePipeline, task: PickupTask, assistant: AssistantScript, time_budget_s: float,
-                 observers: Sequence[EpisodeObserver] = (), compute: ComputeLatency | None = None) -> None:
+                 observers: Sequence[EpisodeObserver] = (), compute: ComputeLatency | None = None,
+                 tool: ToolFeedback | None = None) -> None:
         self.arm, self.camera, self.clock = arm, camera, clock
+        self.tool = tool  # `servo.tool_feedback`: the tool's bands correct the pipeline's T_rc_ee each frame
         self.pipeline, self.task, self.assistant = pipeline, task, assistant
         self.time_budget_s = time_budget_s
         self.observers = tuple(observers)
@@ -93,15 +96,20 @@ class Episode:
             return False
         t = self.clock.now()
         self.assistant.update(t)
+        if self.tool is not None:
+            self.tool.on_tick(t, self.arm.measured_js().position)
         frame = self.camera.latest()
         if frame is not None and frame.index != self._frame_index:
             self._frame_index = frame.index
             self._perception.submit(frame, t)
         for frame in self._perception.ready(t):  # with no perception latency: the frame just delivered
+            if self.tool is not None:  # first the correction, so that this frame's estimate is mapped with it
+                self.tool.on_frame(frame)
             self.estimate = self.pipeline.process(frame.left, frame.right, frame.t)
             for o in self.observers:
                 o.on_frame(frame, self.estimate, self.task.state)
-        out = self.task.step(t, self.estimate)
+        # A correction refused as implausible withholds the estimate: the task holds (docs/tool-feedback.md).
+        out = self.task.step(t, None if self.tool is not None and self.tool.refused else self.estimate)
         state = self.task.state
         if state is not self._state:
             if state is TaskState.VERIFY:

@@ -64,9 +64,12 @@ class PickupWorker:
         model = NeedleModel.from_yaml()
         est_config = EstimationConfig.from_yaml()
         # The simulator hands RGB images (sim_bridge.interfaces.StereoFrame); estimation.yaml assumes BGR.
+        tool = est_config.tool
         est_config = dataclasses.replace(
             est_config, detector=dataclasses.replace(est_config.detector, colour_order="rgb"),
-            features=cfg.needle_features)
+            features=cfg.needle_features,
+            tool=None if tool is None else dataclasses.replace(
+                tool, detector=dataclasses.replace(tool.detector, colour_order="rgb")))
         self._own_world = world is None
         world = world if world is not None else SimWorld(sim_cfg, arm_command_rules(sim_cfg, cfg.servo.safety))
         self.setup = TrialSetup(world, cal, GraspPlanner.from_config(), model, est_config)

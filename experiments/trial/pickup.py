@@ -34,6 +34,9 @@ from experiments.trial.record import EstimationErrorAtPlan, PlanSummary, TrialRe
 from experiments.trial.scorer import EstimateError, GroundTruthScorer
 from experiments.trial.summary import shortcuts
 from experiments.trial.timeline import state_durations, task_time
+from experiments.trial.tool_feedback import ToolFeedback
+from experiments.trial.tool_log import ToolCorrectionLog
+from planner.errors import ConfigError
 from planner.grasp.params import NeedleGeometry
 from planner.grasp.plan import GraspPlanner
 from planner.kinematics import PSM
@@ -116,8 +119,15 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
         video = EpisodeVideo(video_path, camera.rate, model, cal.rig.left, T_rc_ee, plans,
                              f"{controller.upper()} trial {index}")
         observers.append(video)
+    tool, tool_log = None, None
+    if cfg.servo.tool_feedback:
+        if setup.estimation.tool is None:
+            raise ConfigError("servo.tool_feedback", True, "a 'tool' section in the estimation config")
+        tool = ToolFeedback(psm, cal.rig, setup.estimation.tool, T_rc_ee, pipeline, world.period)
+        tool_log = ToolCorrectionLog(gt, tool)
+        observers.append(tool_log)
     episode = Episode(world.arm, camera, world.clock, pipeline, task, assistant, cfg.time_budget_s, observers,
-                      ComputeLatency.from_config(cfg.compute, world.period))
+                      ComputeLatency.from_config(cfg.compute, world.period), tool)
     end = episode.run()
 
     video_info = video.close() if video is not None else None
@@ -170,5 +180,6 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
         error=end.error,
         unplanned_contacts=gt.unplanned_contacts().to_json(),
         gap=gap_log.report(),
+        tool_feedback=None if tool is None or tool_log is None else {**tool.report(), "correction": tool_log.report()},
     )
     return TrialResult(record, trace, score.estimate_errors)

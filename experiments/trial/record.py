@@ -93,6 +93,9 @@ class TrialRecord:
     gap: dict[str, Any] | None = None  # the reality gap's state (`experiments.trial.gap_log.GapLog.report`)
     # Every contact but the grasp and the assistant's hold: `sim_bridge.contacts.ContactSummary.to_json`
     unplanned_contacts: dict[str, Any] | None = None
+    # `servo.tool_feedback` (issue 15): the filter's and detector's counters, refusals, and the correction's
+    # accuracy on ground truth (`experiments.trial.tool_log.ToolCorrectionLog.report`); None when off.
+    tool_feedback: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object of ``trials.jsonl``: enums as their values, nested records as objects."""

@@ -82,6 +82,9 @@ def prepare_sim(cfg: TrialConfig) -> SimConfig:
     if not math.isclose(cfg.servo.control_rate_hz, sim_cfg.physics.control_rate):
         raise ConfigError("servo.control_rate_hz", cfg.servo.control_rate_hz,
                           f"the simulator's control rate ({sim_cfg.physics.control_rate:g} Hz, {cfg.sim_config})")
+    if cfg.servo.tool_feedback and not sim_cfg.arm.tool_bands:
+        raise ConfigError("servo.tool_feedback", True, f"a sim config whose arm.tool_bands is true ({cfg.sim_config} "
+                                                       "paints no bands; e.g. sim_bench_dvrk_tool.yaml)")
     return sim_cfg
 
 

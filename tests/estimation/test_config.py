@@ -26,6 +26,8 @@ def test_shipped_configs_load() -> None:
     cfg = EstimationConfig.from_yaml()
     assert cfg.tracker.pixel_sigma == 0.3
     assert cfg.filter.lost_timeout == 0.5
+    assert cfg.tool is not None
+    assert cfg.tool.plausible_position_m == 0.015
     model = NeedleModel.from_yaml(CONFIG_DIR / "needle.yaml")
     assert model.radius == 0.012
     assert model.identity_margin > 2 * cfg.tracker.chord_tolerance
@@ -44,6 +46,11 @@ def test_shipped_configs_load() -> None:
         (("stillness", "speed_exit"), 0.0005, r"^>= speed_enter = 0.001$"),
         (("tracker", "max_iterations"), 2.5, r"^an integer in \[1, 100\]$"),
         (("tracker", "gate_sigmaa"), 4.0, r"^one of the known keys \['pixel_sigma', 'gate_sigma', .*\]$"),
+        # The optional tool-feedback section (its ranges' text is pydantic's: planner.schema does not resolve
+        # the metadata inside an optional section, as for `exposure`).
+        (("tool", "max_step_m"), 0.0, r"greater than 0"),
+        (("tool", "rotation_psd"), -1e-5, r"greater than 0"),
+        (("tool", "gate_min_px"), 100.0, r"^<= gate_max_px = 80.0$"),
     ],
 )
 def test_bad_values_name_key_value_and_range(path: tuple[str, str], value: object, allowed: str) -> None:

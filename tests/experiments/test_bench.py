@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[2]
 REQUIRED_ITEMS = {"fk_numpy", "fk_casadi", "fk_pinocchio", "jacobian_numpy", "jacobian_pinocchio", "analytic_ik",
                   "dls_ik", "ruckig_7dof", "ruckig_path_3step", "mpc_step_n10", "mpc_step_n20", "dls_step",
                   "control_step", "grasp_plan", "perception_640x480", "perception_1280x1024",
-                  "perception_markers_640x480", "perception_markers_wire_640x480",
+                  "perception_markers_640x480", "perception_markers_wire_640x480", "perception_wire_640x480",
                   "marker_detection_640x480", "triangulation_3pts", "kf_step", "sim_step", "stereo_render_640x480",
                   "whole_trial"}
 SINGLE_RUN_ITEMS = {"whole_trial"}  # n = 1 by design (one whole trial)
@@ -80,7 +80,8 @@ def test_quick_bench_schema(quick: tuple[Path, dict]) -> None:
     assert control["osqp_status"] == {"solved": control["n"]}
     assert control["stayed_in_follow"]
     assert items["marker_detection_640x480"]["count"]["failures"] == 0
-    for name in ("perception_markers_640x480", "perception_markers_wire_640x480"):  # a pose in every MuJoCo frame
+    for name in ("perception_markers_640x480", "perception_markers_wire_640x480", "perception_wire_640x480"):
+        # a pose in every MuJoCo frame
         assert items[name]["count"]["failures"] == 0, name
     assert items["kf_step"]["count"] == {"name": "points_fused", "median": 6.0, "p99": 6.0, "max": 6, "failures": 0}
     # The simulator ticks without rendering; its real-time factor is period / median.

@@ -246,7 +246,10 @@ def test_the_episode_can_reach_no_ground_truth() -> None:
     mods = _imports(REPO / "experiments" / "trial" / "episode.py")
     assert mods <= {"__future__", "traceback", "collections", "collections.abc", "dataclasses", "estimation.pipeline",
                     "estimation.state", "experiments.assistant", "experiments.trial.compute", "servo.task",
-                    "sim_bridge.interfaces"}, mods
+                    "sim_bridge.interfaces", "experiments.trial.tool_feedback"}, mods
+    # ... and so does its tool feedback (issue 15): the estimator, the kinematic model, the camera's frames.
+    tool = _imports(REPO / "experiments" / "trial" / "tool_feedback.py")
+    assert {m for m in tool if m.split(".")[0] in ("sim_bridge", "experiments")} <= {"sim_bridge.interfaces"}, tool
 
 
 # The keys of a trials.jsonl line, in order: what report, robustness, --resume and old runs read.
@@ -258,6 +261,7 @@ FILE_FORMAT = (
     "grasp_depth_in_jaws_mm", "assistant_released_at_s", "hold", "estimation_error_at_plan",
     "estimation_error_tracking", "estimator_counters", "state_durations_s", "transitions", "plan", "servo",
     "needle_start_offset_mm", "video", "calibration", "shortcuts", "compute", "error", "gap", "unplanned_contacts",
+    "tool_feedback",
 )
 
 

@@ -63,7 +63,7 @@ def _broken(doc: dict[str, Any], path: list[Any], value: Any) -> dict[str, Any]:
         (["home", 2], 0.5, "home[2]", "a value within insertion's limits [0.0, 0.24]"),
         (["home", 1], True, "home[1]", "a finite number"),  # a bool is not a number
         (["speed"], 3, "speed", "one of the known keys ['name', 'joints', 'tool_tip_rotation', 'jaw', 'safety', "
-         "'home']"),  # the file's keys, not the attribute names (R_6_tip, q_home)
+         "'home', 'tool_features']"),  # the file's keys, not the attribute names (R_6_tip, q_home)
         (["R_6_tip"], [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "R_6_tip", None),  # an attribute name is no file key
     ],
 )

@@ -1,0 +1,6 @@
+# sim_bench_dvrk.yaml with the tool's orange bands painted (arm.tool_bands; docs/tool-feedback.md): the
+# renders both arms of the tool-feedback ablation see (servo.tool_feedback: true | false, identical seeds).
+base: sim_bench_dvrk.yaml
+
+arm:
+  tool_bands: true
