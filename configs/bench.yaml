@@ -36,6 +36,11 @@ targets:
     median_max: 5.0
     p99_max: 15.0
     source: "issue 14: markers+wire <= 5 ms median / 15 ms p99, one core, 640x480 stereo pair to a filtered pose"
+  perception_wire_640x480:
+    unit: ms
+    median_max: 10.0
+    p99_max: 25.0
+    source: "issue 14: markerless (features: wire) <= 10 ms median / 25 ms p99, one core, 640x480 stereo pair"
   control_step:
     unit: ms
     median_max: 1.0
