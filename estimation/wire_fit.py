@@ -107,13 +107,13 @@ MIN_SAGITTA_WIRE_WIDTHS = 3.0
 # While tracking within `MIRROR_MAX_TILT_DEG` of face-on, the filter's pose is tested against its refined
 # mirror (`WireFeature.mirror_check`), since the iterated update, linearised at the prior, never crosses
 # from one optimum to the other: a needle turning through face-on can leave it on the mirror (trial 4 of
-# approach_grasp_40.yaml: 30 deg off for 5 s). Every 5th tracked frame (0.2 s at 25 Hz; a refined mirror
-# costs about one initialisation's joint fit, so ~1/5 of that per frame); the mirror replaces the pose
-# after it wins 3 checks in a row (0.6 s of evidence, longer than one bad frame, shorter than the 0.5 s
-# still hold plus planning) by more than 9 in the joint cost (units of sigma^2, i.e. twice a log-likelihood
-# ratio: e^4.5 ~ 90 to 1 per check).
-MIRROR_CHECK_EVERY_FRAMES = 5
-MIRROR_WINS_NEEDED = 3
+# approach_grasp_40.yaml: 30 deg off for 5 s). Every 10th tracked frame (0.4 s at 25 Hz): the check is one
+# joint fit from the mirror, ~10-15 ms, so ~1-1.5 ms a frame on average. The mirror replaces the pose after
+# it wins 2 checks in a row (0.8 s of evidence: more than one bad frame; trial 4's wrong track lost every
+# check from 0.7 s on, by 35-60) by more than 9 in the joint cost (units of sigma^2, i.e. twice a
+# log-likelihood ratio: e^4.5 ~ 90 to 1 per check).
+MIRROR_CHECK_EVERY_FRAMES = 10
+MIRROR_WINS_NEEDED = 2
 MIRROR_COST_MARGIN = 9.0
 # ... and only if the other optimum's normal is this far from the filter's [deg]: the mirror of a needle at
 # tilt t is 2 t away, and a tracked pose's normal is within ~2-5 deg (p99) of the truth on the renders, so
@@ -244,16 +244,17 @@ class WireFeature:
         markers = PoseObservations.from_points(self.rig, self.model, points)
         sm = self.config.marker_sigma_px
         wire = self.observations(images, T)
-        try:  # this frame's own best pose, from the filter's and from its mirror (the initialisation's fit)
-            ref = refine_with_wire(markers, wire, T, sigma_px=self.pixel_sigma, marker_sigma_px=sm,
-                                   max_iterations=self.max_iterations)
-        except InvalidInput:
-            self._mirror_wins = 0
-            return False
 
         def cost(P: NDArray[np.float64]) -> float:
             r = markers.evaluate(P[:3, :3], P[:3, 3])[0] if markers.n_points else np.zeros((0, 2))
             return float(np.sum(r * r)) / (sm * sm) + wire.silhouette_cost(P[:3, :3], P[:3, 3])
+
+        try:  # this frame's best fit from the mirror (the initialisation's joint fit, one start)
+            ref = refine_with_wire(markers, wire, mirror_pose(T), sigma_px=self.pixel_sigma, marker_sigma_px=sm,
+                                   max_iterations=self.max_iterations, try_mirror=False)
+        except InvalidInput:
+            self._mirror_wins = 0
+            return False
 
         # A win: the frame's best fit is another optimum (its normal `MIRROR_SWITCH_MIN_DEG` away), and the
         # filter's pose explains the frame worse by the margin; the same optimum refined is never a win.
