@@ -178,9 +178,14 @@ estimation:
       min_area_px: 20
       # Only for a full-image search (the tool detector searches windows around FK's prediction: unused).
       max_candidates: 12
-    # Centroid noise per coordinate [px]: the needle markers' 0.3 px (tracker.pixel_sigma) plus the error
-    # of the visible-band centroid model on 20-60 px blobs (specular highlights, anti-aliased edges; not yet
-    # measured on MuJoCo renders: to be measured when the sim paints the bands).
+    # Centroid noise per coordinate [px]. Measured on MuJoCo renders with the sim's true rig and no gap
+    # (tests/experiments/test_tool_bands_on_renders.py; 150-1500 px blobs at 75-105 mm): detected minus
+    # modelled centroid 0.09-0.10 px RMS, 0.2 px max without multisampling (the trials' renders; 2-level
+    # pixel noise adds nothing measurable), 0.10 / 0.14 px RMS (u / v), 0.28 px max and a -0.1 px bias in v
+    # with 4x multisampling (anti-aliased edges against the dark shaft weigh more than against the
+    # background). Before the model had the bands' end faces it was 0.6 px off (estimation/tool_bands.py).
+    # 0.5 px is kept: it also covers the calibrated rig's reprojection error (its stereo RMS ~0.3 px) and
+    # a band the detector takes whole while a part hides a sliver of it.
     pixel_sigma: 0.5
     # Per-feature Mahalanobis gate: chi-square at 99.99 % (18.4 for one view, 23.5 for a stereo feature),
     # the needle filter's: a good feature is refused once in 10^4.
@@ -195,9 +200,11 @@ estimation:
     # Extra border of each search window beyond gate + the band's predicted half-extent [px].
     window_margin_px: 4
     # The band's predicted area (its visible surface, estimation/tool_bands.py) is within ~20 % (a few
-    # degrees of orientation error, anti-aliased edges half-counted): a blob above 1.6x has fused with
-    # another band or an orange object (MERGED); below 0.7x the band is > 30 % covered by the needle or a
-    # jaw and its centroid is off by > 15 % of its 3 mm (~3 px at 120 mm, 6 sigma): PARTIAL. Neither used.
+    # degrees of orientation error; at the true pose MuJoCo's blobs are 0.98-1.01x it without multisampling,
+    # 1.04x with): a blob above 1.6x has fused with another band or an orange object (MERGED); below 0.7x
+    # the band is > 30 % covered by the needle, a jaw or the shaft's end (the clevis seen ~10 deg off its
+    # axis through the grasp: 0.4-0.65x) and its centroid is off by > 15 % of its 3 mm (~3 px at 120 mm,
+    # 6 sigma): PARTIAL. Neither used.
     merged_area_ratio: 1.6
     partial_area_ratio: 0.7
     # Random walk of the error at the features' pivot: backlash taken up and deflection changing with

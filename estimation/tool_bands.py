@@ -13,6 +13,14 @@ the projected elements is the centroid of the band's image, perspective included
 diffusely lit band has a uniform saturation, so the detector's saturation-weighted centroid
 (`estimation.markers`) measures the same point. Verified against a ray-cast rendering of the band
 (tests/estimation/test_tool_bands.py).
+
+A band stands ``rim_m`` proud of the part it is painted on (issue 15's design draws it 0.2 mm wider than the
+shaft or clevis: a 0.1 mm sleeve), so the end face turned toward the camera shows too: the annulus between
+the part's radius and the band's, minus what the part itself, continuing beyond the band, hides of it. That
+sliver is ~5 % of the band's image, at its end, ~10 px from the centroid: leaving it out put the model's
+centroid 0.5-0.7 px off MuJoCo's renders (measured: the side surface alone matches them to 0.01 px). The
+model adds it (`_rim_images`), the part taken as a coaxial cylinder reaching past the band (the rays that
+it hides enter it within sqrt(r_band^2 - r_part^2) cot(angle) ~ 1-2 mm of the face).
 """
 
 from __future__ import annotations
@@ -32,17 +40,28 @@ from estimation.errors import InvalidInput
 N_AROUND = 48
 N_ALONG = 6
 
+# The end face's annulus: 96 cells around (the visible arc's ends interpolated within a cell): the model stays
+# within 0.02 px of the ray-cast rendering at 10-90 deg views, as without the face.
+N_RIM_AROUND = 96
+
 # Below this area [px^2] a band is not visible (seen exactly end-on only its rim shows).
 MIN_VISIBLE_AREA_PX = 1.0
+
+# Issue 15's design: each band is drawn 0.2 mm wider than the shaft (8.4 -> 8.6 mm) or clevis (4.0 -> 4.2 mm)
+# it sits on (configs/psm_lnd400006.yaml `tool_features`; sim_bridge/psm_mjcf.py): a 0.1 mm sleeve [m].
+SLEEVE_RIM_M = 0.0001
 
 
 @dataclass(frozen=True, eq=False)
 class ToolBands:
     """The bands' sizes, one row per feature in the feature order (planner's ``ToolFeature.length_m`` and
-    ``diameter_m``): `length_m` (n,) along the axis and `diameter_m` (n,) across [m], read-only."""
+    ``diameter_m``): `length_m` (n,) along the axis and `diameter_m` (n,) across [m], and `rim_m` (n,) how
+    far each stands proud of the part it is painted on [m] (its end faces' radial height; 0 = flush paint,
+    no end face; a scalar applies to all; default `SLEEVE_RIM_M`, the design's), read-only."""
 
     length_m: NDArray[np.float64]
     diameter_m: NDArray[np.float64]
+    rim_m: NDArray[np.float64] | float = SLEEVE_RIM_M
 
     def __post_init__(self) -> None:
         length = as_array(np.ravel(np.asarray(self.length_m, dtype=np.float64)), (None,), "length_m")
@@ -53,7 +72,12 @@ class ToolBands:
         if np.any(length <= 0.0) or np.any(diameter <= 0.0):
             raise InvalidInput(f"band sizes must be > 0 m, got length_m {length.tolist()}, diameter_m "
                                f"{diameter.tolist()}")
-        for name, a in (("length_m", length), ("diameter_m", diameter)):
+        raw = np.ravel(np.asarray(self.rim_m, dtype=np.float64))
+        rim = as_array(np.broadcast_to(raw, length.shape).copy() if raw.size == 1 else raw, length.shape, "rim_m")
+        if np.any(rim < 0.0) or np.any(rim >= 0.5 * diameter):
+            raise InvalidInput(f"rim_m must be >= 0 m and below each band's radius {(0.5 * diameter).tolist()}, got "
+                               f"{rim.tolist()}")
+        for name, a in (("length_m", length), ("diameter_m", diameter), ("rim_m", rim)):
             a.setflags(write=False)
             object.__setattr__(self, name, a)
 
@@ -83,6 +107,10 @@ class BandImages:
 _COS = np.cos((np.arange(N_AROUND) + 0.5) * (2.0 * np.pi / N_AROUND))
 _SIN = np.sin((np.arange(N_AROUND) + 0.5) * (2.0 * np.pi / N_AROUND))
 _FRAC = (np.arange(N_ALONG) + 0.5) / N_ALONG - 0.5
+_RIM_COS = np.cos((np.arange(N_RIM_AROUND) + 0.5) * (2.0 * np.pi / N_RIM_AROUND))
+_RIM_SIN = np.sin((np.arange(N_RIM_AROUND) + 0.5) * (2.0 * np.pi / N_RIM_AROUND))
+_RIM_EDGE_COS = np.cos(np.arange(N_RIM_AROUND) * (2.0 * np.pi / N_RIM_AROUND))  # the cells' ends
+_RIM_EDGE_SIN = np.sin(np.arange(N_RIM_AROUND) * (2.0 * np.pi / N_RIM_AROUND))
 
 
 def _unit_frames(axes: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -125,10 +153,11 @@ def band_images(rig: StereoRig, centres_ee: ArrayLike, axes_ee: ArrayLike, bands
     visible = np.zeros((2, n), dtype=bool)
     for ci, (cam, T) in enumerate(((rig.left, None), (rig.right, rig.T_er_ee))):
         if T is None:
-            P, N, E, C = pts, normal, ends, c
+            P, N, E, C, A, U, V = pts, normal, ends, c, a, u, v
         else:
             R, t = T[:3, :3], T[:3, 3]
             P, N, E, C = pts @ R.T + t, normal @ R.T, ends @ R.T + t, c @ R.T + t
+            A, U, V = a @ R.T, u @ R.T, v @ R.T
         K = cam.K
         zp = P[..., 2]
         in_front = np.all(zp > 0.0, axis=(1, 2)) & np.all(E[..., 2] > 0.0, axis=(1, 2))
@@ -136,10 +165,11 @@ def band_images(rig: StereoRig, centres_ee: ArrayLike, axes_ee: ArrayLike, bands
         facing = np.maximum(-np.einsum("nak,nalk->nal", N, P), 0.0)  # |n . X| on the front half, else 0
         w = (K[0, 0] * K[1, 1] * d_area)[:, None, None] * facing / z**3  # (n, A, L) [px^2]
         uv = _pixels(K, P, z)
-        tot = w.sum(axis=(1, 2))
+        w_rim, uv_rim = _rim_images(K, C, A, U, V, radius, bands)
+        tot = w.sum(axis=(1, 2)) + w_rim.sum(axis=1)
         ok = in_front & (tot > MIN_VISIBLE_AREA_PX)
         safe = np.where(ok, tot, 1.0)
-        centroid = np.einsum("nal,nalk->nk", w, uv) / safe[:, None]
+        centroid = (np.einsum("nal,nalk->nk", w, uv) + np.einsum("na,nak->nk", w_rim, uv_rim)) / safe[:, None]
         uv_c = _pixels(K, C, np.where(C[:, 2] > 0.0, C[:, 2], 1.0))
         far = np.linalg.norm(_pixels(K, E, np.where(E[..., 2] > 0.0, E[..., 2], 1.0)) - centroid[:, None, None, :],
                              axis=-1).max(axis=(1, 2))
@@ -148,6 +178,40 @@ def band_images(rig: StereoRig, centres_ee: ArrayLike, axes_ee: ArrayLike, bands
         extent[ci] = np.where(ok, far, 0.0)
         visible[ci] = ok
     return BandImages(offset, area, extent, visible)
+
+
+def _rim_images(K: NDArray[np.float64], c: NDArray[np.float64], a: NDArray[np.float64], u: NDArray[np.float64],
+                v: NDArray[np.float64], radius: NDArray[np.float64],
+                bands: ToolBands) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Image areas (n, A) [px^2] and ideal pixels (n, A, 2) of the cells of each band's end face turned to the
+    camera (centres `c`, unit axes `a` and the frames' `u`, `v` (n, 3), camera frame).
+
+    The face at ``-sign(a . c) L / 2`` has the camera on its outer side when ``|a . c| > L / 2`` (else
+    neither face does); all of it faces the camera by ``|n . X| = |a . c| - L / 2``. The rim is thin (0.1 mm
+    on 2-4 mm): one ring of cells at its mid-radius ``rho``, of area ``rho rim dtheta``. A point is hidden when
+    its ray to the camera passes through the part (a coaxial cylinder of radius ``r_part`` beyond the face,
+    where the ray goes): across the axis, in (u, v) coordinates, the path from ``rho e(theta)`` to the
+    camera's ``-(c . u, c . v)`` comes within ``r_part`` of the axis. That edge is sharp, so each cell takes
+    the fraction of its arc on the visible side (the clearance, linear between the cell's two ends).
+    """
+    ac = np.einsum("nk,nk->n", a, c)
+    half = 0.5 * bands.length_m
+    facing = np.maximum(np.abs(ac) - half, 0.0)  # (n,) [m]
+    face = c - (np.sign(ac) * half)[:, None] * a  # (n, 3): the centre of the face turned to the camera
+    cx, cy = -np.einsum("nk,nk->n", c, u)[:, None], -np.einsum("nk,nk->n", c, v)[:, None]
+    rho = (radius - 0.5 * bands.rim_m)[:, None]  # (n, 1) [m]
+    # Clearance [m] at the cells' ends (n, A): the path's nearest approach to the axis, minus r_part.
+    ex, ey = rho * _RIM_EDGE_COS, rho * _RIM_EDGE_SIN
+    dx, dy = cx - ex, cy - ey
+    s = np.clip(-(ex * dx + ey * dy) / np.maximum(dx * dx + dy * dy, 1e-30), 0.0, 1.0)
+    c0 = np.hypot(ex + s * dx, ey + s * dy) - (radius - bands.rim_m)[:, None]
+    c1 = np.roll(c0, -1, axis=1)  # cell k runs from end k to end k + 1
+    frac = (np.maximum(c0, 0.0) + np.maximum(c1, 0.0)) / np.maximum(np.abs(c0) + np.abs(c1), 1e-30)
+    P = face[:, None, :] + rho[:, :, None] * (_RIM_COS[None, :, None] * u[:, None, :]
+                                              + _RIM_SIN[None, :, None] * v[:, None, :])  # (n, A, 3)
+    z = np.where(P[..., 2] > 0.0, P[..., 2], 1.0)
+    w = (K[0, 0] * K[1, 1] * 2.0 * np.pi / N_RIM_AROUND) * (rho[:, 0] * bands.rim_m * facing)[:, None] * frac / z**3
+    return w, _pixels(K, P, z)
 
 
 def _pixels(K: NDArray[np.float64], P: NDArray[np.float64], z: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -124,7 +124,7 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
         if setup.estimation.tool is None:
             raise ConfigError("servo.tool_feedback", True, "a 'tool' section in the estimation config")
         tool = ToolFeedback(psm, cal.rig, setup.estimation.tool, T_rc_ee, pipeline, world.period)
-        tool_log = ToolCorrectionLog(gt, tool)
+        tool_log = ToolCorrectionLog(gt, tool, cal.T_ws_ee)
         observers.append(tool_log)
     episode = Episode(world.arm, camera, world.clock, pipeline, task, assistant, cfg.time_budget_s, observers,
                       ComputeLatency.from_config(cfg.compute, world.period), tool)

@@ -3,6 +3,9 @@
 At every frame the loop processes, the tool tip as the corrected chain puts it, ``T_corr @ T_ee_tip_nominal``,
 and as nominal FK puts it, are compared with the TRUE tip in the left camera frame ``ee``, at the same
 instant (the newest measured joints and the world now, so camera latency does not enter the score).
+``ee`` is taken two ways: the true camera's optical frame, and the calibration's own camera frame
+(``T_world_ws @ T_ws_ee`` of the calibration, the TRUE ws): the calibrated rig's frame is ~0.75 mm / 0.4 deg
+from the true one, an error the needle's estimate shares, so only the second says what the grasp feels.
 The rotation error is the angle between the corrected (or nominal) and the true tip orientation. The
 sample taken as the task enters CLOSE is the correction's accuracy "at the grasp".
 """
@@ -39,13 +42,16 @@ class CorrectionSample:
     status: str
     bands_corrected_mm: float  # the same position errors at the bands' centres, mean over the bands
     bands_nominal_mm: float
+    cal_corrected_mm: float  # the tip position errors in the calibration's camera frame
+    cal_nominal_mm: float
 
 
 class ToolCorrectionLog(EpisodeObserver):
     """The correction's error over the trial and at the grasp (module docstring)."""
 
-    def __init__(self, gt: GroundTruth, feedback: ToolFeedback) -> None:
+    def __init__(self, gt: GroundTruth, feedback: ToolFeedback, T_ws_ee_cal: np.ndarray) -> None:
         self._gt, self._fb = gt, feedback
+        self._T_ws_ee_cal = np.asarray(T_ws_ee_cal, dtype=np.float64)
         self.samples: list[CorrectionSample] = []
         self.at_grasp: CorrectionSample | None = None
 
@@ -58,6 +64,7 @@ class ToolCorrectionLog(EpisodeObserver):
         bands_true = gt.tool_feature_points_world() @ T_ee_world[:3, :3].T + T_ee_world[:3, 3]
         C = fb.filter.T_corr
         bands_corr = nominal.p_ee @ C[:3, :3].T + C[:3, 3]
+        tip_cal = (inverse(gt.T_world_ws @ self._T_ws_ee_cal) @ gt.T_world_tip())[:3, 3]
         self.samples.append(CorrectionSample(
             frame.t,
             float(np.linalg.norm(T_corr[:3, 3] - T_true[:3, 3]) * 1e3),
@@ -66,7 +73,9 @@ class ToolCorrectionLog(EpisodeObserver):
             rotation_angle_deg(nominal.T_ee_tip[:3, :3].T @ T_true[:3, :3]),
             fb.last.status.value,
             float(np.linalg.norm(bands_corr - bands_true, axis=1).mean() * 1e3),
-            float(np.linalg.norm(nominal.p_ee - bands_true, axis=1).mean() * 1e3)))
+            float(np.linalg.norm(nominal.p_ee - bands_true, axis=1).mean() * 1e3),
+            float(np.linalg.norm(T_corr[:3, 3] - tip_cal) * 1e3),
+            float(np.linalg.norm(nominal.T_ee_tip[:3, 3] - tip_cal) * 1e3)))
 
     def on_transition(self, t: float, source: TaskState, target: TaskState) -> None:
         if target is TaskState.CLOSE and self.samples:
@@ -80,7 +89,9 @@ class ToolCorrectionLog(EpisodeObserver):
             if x is None:
                 return None
             return {"t": x.t, "position_error_mm": x.corrected_mm, "rotation_error_deg": x.corrected_deg,
-                    "uncorrected_position_error_mm": x.nominal_mm, "uncorrected_rotation_error_deg": x.nominal_deg}
+                    "uncorrected_position_error_mm": x.nominal_mm, "uncorrected_rotation_error_deg": x.nominal_deg,
+                    "position_error_cal_frame_mm": x.cal_corrected_mm,
+                    "uncorrected_position_error_cal_frame_mm": x.cal_nominal_mm}
 
         return {"at_grasp": block(self.at_grasp),
                 "position_error_mm": stats([x.corrected_mm for x in s]),
@@ -88,4 +99,6 @@ class ToolCorrectionLog(EpisodeObserver):
                 "rotation_error_deg": stats([x.corrected_deg for x in s if not math.isnan(x.corrected_deg)]),
                 "uncorrected_rotation_error_deg": stats([x.nominal_deg for x in s]),
                 "bands_position_error_mm": stats([x.bands_corrected_mm for x in s]),
-                "bands_uncorrected_position_error_mm": stats([x.bands_nominal_mm for x in s])}
+                "bands_uncorrected_position_error_mm": stats([x.bands_nominal_mm for x in s]),
+                "position_error_cal_frame_mm": stats([x.cal_corrected_mm for x in s]),
+                "uncorrected_position_error_cal_frame_mm": stats([x.cal_nominal_mm for x in s])}

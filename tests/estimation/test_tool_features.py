@@ -143,7 +143,8 @@ def test_bad_input_is_refused(rig, tool) -> None:
 
 def test_the_filter_converges_on_ray_cast_bands(rig, tool) -> None:
     """End to end: the filter predicts, the detector finds the ray-cast bands (crescents seen obliquely,
-    their centroids 5-20 px off the centres' projections), the band model explains them."""
+    their centroids 5-20 px off the centres' projections; 0.1 mm sleeves on a dark part, their
+    camera-side end faces showing), the band model explains them."""
     p, axes = tool_points()
     T_true = correction((0.0015, -0.001, 0.002), (0.01, 0.02, -0.015))
     imgs = [render_bands(rig, ci, frames.apply(T_true, p), axes @ T_true[:3, :3].T, BANDS) for ci in range(2)]
@@ -158,4 +159,8 @@ def test_the_filter_converges_on_ray_cast_bands(rig, tool) -> None:
     assert np.abs(obs.uv - true_pixels(rig, T_true, p, axes, BANDS)).max() < 0.1  # model = rendered centroid
     centre = p.mean(axis=0)
     assert np.linalg.norm(frames.apply(c.T_corr, centre) - frames.apply(T_true, centre)) < 0.05e-3
-    assert frames.rotation_angle(c.T_corr[:3, :3].T @ T_true[:3, :3]) < math.radians(0.3)
+    assert np.linalg.norm(frames.apply(c.T_corr, p) - frames.apply(T_true, p), axis=1).max() < 0.1e-3
+    # The roll about the shaft shows only through the clevis band, 2.2 mm off its axis: the detector's
+    # ~0.05 px anti-aliasing bias there (the bands' edges against the dark part count more than against
+    # the grey background) is ~0.4 deg.
+    assert frames.rotation_angle(c.T_corr[:3, :3].T @ T_true[:3, :3]) < math.radians(0.6)
