@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation.checks import as_array, as_points, as_transform
+from estimation.checks import as_array, as_points, as_transform, frozen_copy
 from estimation.errors import InvalidInput
 from planner import frames
 
@@ -29,12 +29,6 @@ DISTORTION_LENGTHS = (4, 5, 8)
 # at the corners of a k1 = -0.2 lens; 30 iterations or a 1e-12 step (in normalised units, ~1e-9 px at
 # f = 800 px) reaches double precision for any lens a calibration would accept.
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-12)
-
-
-def _frozen_copy(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    b = np.array(a, dtype=np.float64, copy=True)
-    b.setflags(write=False)
-    return b
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,8 +63,8 @@ class CameraIntrinsics:
             raise InvalidInput(f"dist must have length in {DISTORTION_LENGTHS}, got {dist.shape[0]}")
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
-        object.__setattr__(self, "K", _frozen_copy(K))
-        object.__setattr__(self, "dist", _frozen_copy(dist))
+        object.__setattr__(self, "K", frozen_copy(K))
+        object.__setattr__(self, "dist", frozen_copy(dist))
 
     @property
     def size(self) -> tuple[int, int]:
@@ -190,15 +184,15 @@ class StereoRig:
             raise InvalidInput("T_er_ee must have a nonzero baseline (translation) [m]")
         if self.left.size != self.right.size:
             raise InvalidInput(f"left and right image sizes differ: {self.left.size} vs {self.right.size}")
-        object.__setattr__(self, "T_er_ee", _frozen_copy(T))
+        object.__setattr__(self, "T_er_ee", frozen_copy(T))
         R, t = T[:3, :3], T[:3, 3]
         P_left = self.left.K @ np.hstack([np.eye(3), np.zeros((3, 1))])
         P_right = self.right.K @ np.hstack([R, t[:, None]])
         E = frames.skew(t) @ R
         F = np.linalg.inv(self.right.K).T @ E @ np.linalg.inv(self.left.K)
-        object.__setattr__(self, "_P_left", _frozen_copy(P_left))
-        object.__setattr__(self, "_P_right", _frozen_copy(P_right))
-        object.__setattr__(self, "_F", _frozen_copy(F / np.linalg.norm(F)))
+        object.__setattr__(self, "_P_left", frozen_copy(P_left))
+        object.__setattr__(self, "_P_right", frozen_copy(P_right))
+        object.__setattr__(self, "_F", frozen_copy(F / np.linalg.norm(F)))
 
     @classmethod
     def parallel(cls, width: int, height: int, focal_px: float, baseline: float) -> StereoRig:
@@ -265,7 +259,7 @@ class StereoRig:
             self.left.K, self.left.dist, self.right.K, self.right.dist, self.size, R, t.reshape(3, 1),
             flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha,
         )
-        return Rectification(*(_frozen_copy(m) for m in (R1, R2, P1, P2, Q)))
+        return Rectification(*(frozen_copy(m) for m in (R1, R2, P1, P2, Q)))
 
     def rectification_maps(self, rect: Rectification) -> tuple[NDArray[np.float32], ...]:
         """``(map_left_x, map_left_y, map_right_x, map_right_y)`` for ``cv2.remap`` of each image."""

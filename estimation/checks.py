@@ -18,6 +18,13 @@ from estimation.errors import InvalidImage, InvalidInput
 ROTATION_TOLERANCE = 1e-6
 
 
+def frozen_copy(a: ArrayLike) -> NDArray[np.float64]:
+    """A read-only float64 copy of `a`: the arrays held by the frozen value objects."""
+    b = np.array(a, dtype=np.float64, copy=True)
+    b.setflags(write=False)
+    return b
+
+
 def as_array(x: ArrayLike, shape: tuple[int | None, ...], name: str) -> NDArray[np.float64]:
     """Return `x` as a finite float64 array of `shape` (``None`` = any length), or raise `InvalidInput`."""
     if isinstance(x, np.ndarray) and x.dtype.kind not in "biuf":

@@ -15,7 +15,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation.checks import as_array, as_transform
+from estimation.checks import as_array, as_transform, frozen_copy
 from planner import frames
 
 
@@ -52,12 +52,6 @@ class ToolCounters:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def _frozen(a: ArrayLike) -> NDArray[np.float64]:
-    b = np.array(a, dtype=np.float64, copy=True)
-    b.setflags(write=False)
-    return b
-
-
 @dataclass(frozen=True, eq=False)
 class ToolCorrection:
     """The lumped-error estimate after one frame.
@@ -92,9 +86,9 @@ class ToolCorrection:
     counters: ToolCounters
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "T_corr", _frozen(as_transform(self.T_corr, "T_corr")))
-        object.__setattr__(self, "covariance", _frozen(as_array(self.covariance, (6, 6), "covariance")))
-        object.__setattr__(self, "pivot_ee", _frozen(as_array(self.pivot_ee, (3,), "pivot_ee")))
+        object.__setattr__(self, "T_corr", frozen_copy(as_transform(self.T_corr, "T_corr")))
+        object.__setattr__(self, "covariance", frozen_copy(as_array(self.covariance, (6, 6), "covariance")))
+        object.__setattr__(self, "pivot_ee", frozen_copy(as_array(self.pivot_ee, (3,), "pivot_ee")))
 
     def T_rc_ee_corrected(self, T_rc_ee: ArrayLike) -> NDArray[np.float64]:
         """The corrected calibration ``T_rc_ee @ inv(T_corr)``."""
