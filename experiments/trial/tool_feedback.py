@@ -33,7 +33,7 @@ from estimation.pipeline import NeedlePipeline
 from estimation.tool_bands import ToolBands
 from estimation.tool_correction import ToolCorrection, ToolCorrectionStatus
 from estimation.tool_features import ToolFeatureDetector
-from planner.errors import ConfigError
+from planner.errors import ConfigError, InvalidInput
 from planner.frames import inverse
 from planner.kinematics import PSM
 from sim_bridge.interfaces import StereoFrame
@@ -63,7 +63,7 @@ class JointHistory:
     def at(self, t: float) -> Array:
         """The joints at time `t` [s]: interpolated; the oldest / newest ones outside the kept span."""
         if not self._t:
-            raise ConfigError("tool feedback", "no joint reading", "at least one measured_js before a frame")
+            raise InvalidInput("the joint history is empty: record a measured_js before asking for a frame's joints")
         ts = np.fromiter(self._t, dtype=np.float64)
         k = int(np.searchsorted(ts, t))
         if k == 0:

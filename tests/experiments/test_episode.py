@@ -285,3 +285,19 @@ def test_the_record_serialises_to_the_file_format() -> None:
     assert base_record((3, "mpc"))["suture_ready"] is False  # a trial that raised outside the loop is not ready
     assert doc["transitions"] == [[0.0, "home", "follow", "started"]]
     assert record_key(doc) == (3, "mpc") == record_key(base_record((3, "mpc")))
+
+
+def test_the_joint_history_interpolates_at_the_capture_time() -> None:
+    """experiments.trial.tool_feedback.JointHistory: linear between ticks, clamped outside its span."""
+    from experiments.trial.tool_feedback import JointHistory
+    from planner.errors import InvalidInput
+
+    h = JointHistory(0.002)
+    with pytest.raises(InvalidInput, match="empty"):
+        h.at(0.0)
+    for k in range(10):
+        h.record(0.002 * k, np.full(6, float(k)))
+    h.record(0.018, np.full(6, 99.0))  # the same tick again: ignored
+    np.testing.assert_allclose(h.at(0.005), np.full(6, 2.5))
+    np.testing.assert_allclose(h.at(-1.0), np.zeros(6))
+    np.testing.assert_allclose(h.at(1.0), np.full(6, 9.0))
