@@ -121,7 +121,8 @@ estimation:
     # 300 points, ~1 ms per fit; older frames add little (the error is then dominated by calibration).
     batch_frames: 50
   # Which image evidence the pose is fitted to: markers | markers+wire | wire (estimation/config.py).
-  # "markers" keeps the shipped behaviour; "markers+wire" adds the wire's image (estimation/wire.py).
+  # "markers" here, for the library and its synthetic tests; the pick-up trials set it from their own
+  # needle_features, markers+wire by default (experiments/trial/config.py; docs/estimation.md).
   # exposure (default: absent, no test): skip blown-out or dark frames, counted (estimation/exposure.py;
   # docs/estimation.md, "Bad input and faults"). Opt in with:
   #   exposure: {stride_px: 4, clipped_level: 250, overexposed_fraction: 0.25, dark_percentile: 99.0}

@@ -105,7 +105,7 @@ class FilterConfig:
     reacquire_timeout: Annotated[S, Field(ge=0.0, le=60.0)]
     initial_velocity_std: Annotated[MPerS, Field(gt=0.0, le=10.0)]
     initial_angular_velocity_std: Annotated[Float, Unit("rad/s"), Field(gt=0.0, le=100.0)]
-    # The flip gate (`estimation.flips`): off by default (today's behaviour) until measured on the renders.
+    # The flip gate (`estimation.flips`); configs/estimation.yaml turns it on (measured on the renders, issue 14).
     flip_gate: Bool = False
     flip_persistence_frames: Annotated[Int, Field(ge=1, le=250)] = 8
 
