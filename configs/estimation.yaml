@@ -214,6 +214,14 @@ estimation:
     # baseline) over ~1 s instead of following each frame's noise (tests/estimation/test_lumped_error.py).
     position_psd: 5.0e-8
     rotation_psd: 1.5e-5
+    # ... and per metre the features travel: the error is a function of the configuration and of the last
+    # motion's direction (docs/reality-gap.md: a backlash reversal of 0.3 deg on joints 1-2 ~100 mm from the
+    # RCM and 0.3 mm of insertion is ~0.5 mm at the tool, taken up within a few mm of travel; the bench's
+    # lumped error changes by ~0.8 mm over the 15 mm from the pre-grasp to the grasp, docs/tool-feedback.md).
+    # 5e-5 m^2/m is 0.5 mm (1 sigma) per 5 mm of travel; 1.5e-2 rad^2/m is 0.5 deg per 5 mm. At rest only the
+    # clock's walk above remains, so the frames at a configuration are averaged there.
+    position_psd_per_m: 5.0e-5
+    rotation_psd_per_m: 1.5e-2
     # Initial 1-sigma error of the nominal chain: 5 mm covers the SRC-level preset's tip errors (3.8 mm
     # mean, 5.7 mm max) and 1-2 sigma of the robustness sweep's 3-10 mm T_rc_ws displacement; 5 deg its
     # +-5 deg joint errors.

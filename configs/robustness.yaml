@@ -1,6 +1,8 @@
 # Pick-up success against each source of error, one factor at a time (issue 7). Every point is a whole
 # run of the base config (recalibrated) with `trials` trials on the same seeds; points resume one by one.
 # Run: needle-pickup run configs/robustness.yaml --workers 2   (24 points x 4 trials: ~30 min on 2 cores)
+# The tool-feedback sweep (issue 15: gap preset, T_rc_ws displacement, latency, tool-band occlusion, feedback on
+# and off) is robustness_tool_feedback.yaml: it needs the tool's bands painted, so it has its own base.
 job: robustness
 seed: 0
 trials: 4

@@ -2,7 +2,8 @@
 # painted, the lumped-error filter correcting the calibration every frame, and the grasp planned again at
 # the pre-grasp in the frame corrected there. The ablation, on identical seeds and renders:
 #   needle-pickup run configs/tool_feedback_40.yaml --workers 2 [--set sim_config=sim_bench_src_tool.yaml]
-#   ... --set servo.tool_feedback=false --set task.replan_at_pregrasp=false --out results/tool_feedback_40_off
+#   ... --set servo.tool_feedback=false --set task.replan_at_pregrasp=false \
+#       --set task.correct_at_grasp=false --out results/tool_feedback_40_off
 job: pickup_trial
 seed: 0
 trials: 40
@@ -31,7 +32,8 @@ servo:
   control_rate_hz: 500.0       # the simulator's control rate
   tool_feedback: true          # the ablation switch (servo/config.py)
 task:
-  replan_at_pregrasp: true     # correct at the end of the move (servo/task_types.py)
+  replan_at_pregrasp: true     # correct at the end of the move (servo/task_types.py) ...
+  correct_at_grasp: true       # ... and at the grasp, on the relative pose seen there (servo/grasp_correction.py)
   still_hold_s: 0.5
   follow_timeout_s: 15.0
   motion_timeout_s: 10.0

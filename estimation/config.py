@@ -186,7 +186,8 @@ class ToolConfig:
 
     The lumped-error filter on ``T_corr`` (`estimation.lumped_error`): centroid noise `pixel_sigma`; the
     per-feature Mahalanobis gate at `gate_probability`; random-walk spectral densities `position_psd` and
-    `rotation_psd` of the error at the features' pivot; the initial standard deviations; the largest move of
+    `rotation_psd` of the error at the features' pivot, and per metre of their travel (`position_psd_per_m`,
+`rotation_psd_per_m`); the initial standard deviations; the largest move of
     one update (`max_step_m`, `max_step_rad`); the plausibility bound of the correction
     (`plausible_position_m`, `plausible_rotation_rad`); LOST after `lost_timeout` without an accepted update.
     """
@@ -201,6 +202,8 @@ class ToolConfig:
     partial_area_ratio: Annotated[Float, Field(ge=0.0, le=1.0)]
     position_psd: Annotated[Float, Unit("m^2/s"), Field(gt=0.0, le=1e-2)]
     rotation_psd: Annotated[Float, Unit("rad^2/s"), Field(gt=0.0, le=1.0)]
+    position_psd_per_m: Annotated[Float, Unit("m^2/m"), Field(ge=0.0, le=1.0)]
+    rotation_psd_per_m: Annotated[Float, Unit("rad^2/m"), Field(ge=0.0, le=100.0)]
     initial_position_std: Annotated[M, Field(gt=0.0, le=0.1)]
     initial_rotation_std: Annotated[Rad, Field(gt=0.0, le=1.0)]
     max_step_m: Annotated[M, Field(gt=0.0, le=0.1)]

@@ -11,8 +11,12 @@ the features' centroid, ``phi`` [rad] turns them about it. About the features, n
 120 mm away, so position and rotation barely correlate and ``d`` is what the grasp feels; when the
 pivot moves with the tool the covariance is carried over exactly to first order (`repivot`).
 
-Model: a random walk, ``P += diag(q_p I, q_r I) dt`` (``tool.position_psd``, ``tool.rotation_psd``): the
-correction itself is kept, only its uncertainty grows. Measurement: each seen view's centroid, ideal pixels,
+Model: a random walk, ``P += diag(q_p I, q_r I) dt`` (``tool.position_psd``, ``tool.rotation_psd``), plus
+``diag(m_p I, m_r I) s`` for the ``s`` [m] the features' nominal centroid travelled since the last frame
+(``tool.position_psd_per_m``, ``tool.rotation_psd_per_m``): backlash and deflection change with the motion,
+not with the clock, so the filter forgets a configuration's error as fast as the arm leaves it and averages
+at rest. The correction itself is kept, only its uncertainty grows.
+Measurement: each seen view's centroid, ideal pixels,
 ``h = project_c(T_corr p_nominal) + o_c`` with ``o_c`` the band's visible-surface offset (`estimation.tool_bands`;
 0 without band sizes), noise ``tool.pixel_sigma``; analytic Jacobian (`feature_model`; ``o_c`` is held
 fixed in it: it turns with the band, ~10x more slowly than the centroid moves). Each feature is gated by its
@@ -121,7 +125,9 @@ class LumpedErrorFilter:
         self._P0 = np.diag([config.initial_position_std**2] * 3 + [config.initial_rotation_std**2] * 3)
         self._P = self._P0.copy()
         self._Q = np.diag([config.position_psd] * 3 + [config.rotation_psd] * 3)
+        self._Q_per_m = np.diag([config.position_psd_per_m] * 3 + [config.rotation_psd_per_m] * 3)
         self._pivot: Array | None = None
+        self._centroid_nominal: Array | None = None  # the last frame's nominal feature centroid [m]
         self._t: float | None = None
         self._t_update: float | None = None
         self._lost = False
@@ -320,7 +326,12 @@ class LumpedErrorFilter:
         return img.offset_px, img.area_px, img.extent_px, img.visible
 
     def _set_pivot(self, p: Array) -> None:
-        """Re-express the error about the corrected features' centroid."""
+        """Grow the covariance with the features' travel since the last call, then re-express the error about
+        the corrected features' centroid."""
+        centroid = p.mean(axis=0)
+        if self._centroid_nominal is not None:
+            self._P = self._P + self._Q_per_m * float(np.linalg.norm(centroid - self._centroid_nominal))
+        self._centroid_nominal = centroid
         new = frames.apply(self._T, p).mean(axis=0)
         if self._pivot is not None:
             self._P = _symmetric(repivot(self._P, self._pivot, new))

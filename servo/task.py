@@ -7,7 +7,9 @@ HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE
 - PLAN: the grasp planner picks q_pregrasp and q_grasp; `Unreachable` returns to FOLLOW (the assistant
   must move the needle) and is logged with its reason.
 - PREGRASP, GRASP, RETURN: Ruckig trajectories (from `planner`), streamed one sample per tick. With
-  `replan_at_pregrasp`, the grasp is planned again at the pre-grasp on the newest estimate (`_pregrasp_plan`).
+  `replan_at_pregrasp`, the grasp is planned again at the pre-grasp on the newest estimate (`_pregrasp_plan`);
+  with `correct_at_grasp`, the grasp pose is corrected at the grasp on the needle-to-tool relative pose
+  seen there (`_grasp_correction`, `servo.grasp_correction`), each step logged as a GRASP -> GRASP transition.
 - Every Ruckig path is checked before it starts, at the control rate and Ruckig's extrema, against the
   command rules (docs/psm.md; the cone and box of `SafetyConfig`, the dVRK's move_jp limits), and refused,
   never clipped, with `PathOutsideLimits` (rule, quantity, value, limit, sample time). PLAN checks the
@@ -48,6 +50,7 @@ from planner.trajectory import CheckedPaths, JointState, JointTrajectory, Motion
 from servo.controller import Controller
 from servo.errors import TaskInvariantError
 from servo.freshness import StreamLatency
+from servo.grasp_correction import correct_grasp
 from servo.pbvs import pbvs_error
 from servo.task_types import (
     TERMINAL,
@@ -113,6 +116,9 @@ class PickupTask:
         self._still_since: float | None = None
         self._replan_after = -math.inf
         self._plan: GraspPlanLike | None = None
+        self._plan_needle: NDArray[np.float64] | None = None  # T_rc_needle the adopted plan was made on
+        self._planning_needle: NDArray[np.float64] | None = None  # ... and the one being planned on
+        self._grasp_corrections = 0
         self._lift_before: NeedleEstimate | None = None
         self.verify_measure = ""  # how the last VERIFY measured the rise ('markers TAIL, TIP' or 'centre')
         self._t_plan = math.inf
@@ -249,7 +255,7 @@ class PickupTask:
                 try:
                     if isinstance(result, PlannerError):
                         raise result
-                    self._plan = result
+                    self._plan, self._plan_needle, self._grasp_corrections = result, self._planning_needle, 0
                     traj = self.paths.plan(self._setpoint7(), np.append(result.q_pregrasp, self.cfg.jaw_open_rad),
                                            "pregrasp")
                     self._check_approach(result)
@@ -271,8 +277,7 @@ class PickupTask:
                                                                    "grasp"):
                         self._go(t, TaskState.GRASP, "at pre-grasp" + why)
                 elif s is TaskState.GRASP:
-                    if self._start_trajectory(t, self._q, self.cfg.jaw_closed_rad, "close"):
-                        self._go(t, TaskState.CLOSE, "at grasp pose")
+                    self._at_grasp(t)
                 else:
                     self._go(t, TaskState.DONE, "home with a verified grasp")
         elif s is TaskState.CLOSE:
@@ -302,7 +307,8 @@ class PickupTask:
         `planning_latency_s` has passed, None before (plan not ready yet: the arm holds)."""
         if self._planning is None:
             try:
-                answer: GraspPlanLike | PlannerError = self.grasp_planner.plan(self._T_rc_needle(est), self._q)
+                self._planning_needle = self._T_rc_needle(est)
+                answer: GraspPlanLike | PlannerError = self.grasp_planner.plan(self._planning_needle, self._q)
             except PlannerError as exc:
                 answer = exc
             self._planning = (t, answer)
@@ -339,14 +345,64 @@ class PickupTask:
             self._check_approach_from_here(result)
         except PathOutsideLimits as exc:
             return first, f"; re-plan path refused ({exc}): the first plan"
-        self._plan = result
+        self._plan, self._plan_needle = result, self._planning_needle
         return result, f"; re-planned ({shift * 1e3:.2f} mm from the first)"
+
+    def _at_grasp(self, t: float) -> None:
+        """At the grasp pose: close, or with `correct_at_grasp` first correct it (`_grasp_correction`)."""
+        step, why = self._grasp_correction(t)
+        if step is None:
+            return  # settling, or waiting for an estimate captured here: hold
+        if step is not False:
+            self._traj, self._traj_t0 = step, t
+            self._grasp_corrections += 1
+            self._go(t, TaskState.GRASP, why)
+        elif self._start_trajectory(t, self._q, self.cfg.jaw_closed_rad, "close"):
+            self._go(t, TaskState.CLOSE, "at grasp pose" + why)
+
+    def _grasp_correction(self, t: float) -> tuple[JointTrajectory | bool | None, str]:
+        """The last centimetre: a checked path to the corrected grasp; False: close here (the reason after it);
+        None: not ready (settling, or no estimate captured here yet)."""
+        c = self.cfg
+        if not c.correct_at_grasp:
+            return False, ""
+        done = f" ({self._grasp_corrections} correction{'s' * (self._grasp_corrections != 1)})"
+        if self._grasp_corrections >= c.grasp_corrections_max:
+            return False, done
+        arrived = self._traj_t0 + _require(self._traj, "a trajectory").duration
+        if t - arrived < c.grasp_settle_s:
+            return None, ""
+        est = self._measured_since(arrived)
+        if est is None:
+            return (False, "; no estimate captured at the grasp pose within 1 s: not corrected") if (
+                t - arrived >= c.grasp_settle_s + 1.0) else (None, "")
+        plan = _require(self._plan, "a grasp plan")
+        try:
+            fix = correct_grasp(self.psm, _require(self._plan_needle, "the plan's needle pose"), np.asarray(plan.q),
+                                self._T_rc_needle(est), self._q)
+        except Unreachable as exc:
+            return False, f"; the corrected grasp is unreachable ({exc}): not corrected"
+        if fix.shift_m > c.grasp_correction_max_m:
+            return False, (f"; correction of {fix.shift_m * 1e3:.1f} mm > {c.grasp_correction_max_m * 1e3:g} mm "
+                           "not trusted")
+        if fix.shift_m < c.grasp_correction_min_m:
+            return False, done + f"; the next step {fix.shift_m * 1e3:.2f} mm"
+        try:
+            path = self.paths.plan(self._setpoint7(), np.append(fix.q, c.jaw_open_rad), "grasp correction")
+            self._check_approach_from_here_q(fix.q)
+        except PathOutsideLimits as exc:
+            return False, f"; correction path refused ({exc}): not corrected"
+        return path, (f"corrected on the relative pose seen here: {fix.shift_m * 1e3:.2f} mm, "
+                      f"{math.degrees(fix.angle_rad):.2f} deg")
 
     def _check_approach_from_here(self, plan: GraspPlanLike) -> None:
         """The re-planned grasp's close path, from rest at its grasp pose (the grasp path itself is checked
         when it starts)."""
-        rest, q = np.zeros(7), np.append(plan.q, self.cfg.jaw_open_rad)
-        self.paths.plan(JointState(q, rest, rest), np.append(plan.q, self.cfg.jaw_closed_rad), "close")
+        self._check_approach_from_here_q(np.asarray(plan.q))
+
+    def _check_approach_from_here_q(self, q_grasp: NDArray[np.float64]) -> None:
+        rest, q = np.zeros(7), np.append(q_grasp, self.cfg.jaw_open_rad)
+        self.paths.plan(JointState(q, rest, rest), np.append(q_grasp, self.cfg.jaw_closed_rad), "close")
 
     def _begin_lift(self, t: float, est: NeedleEstimate | None) -> None:
         if est is None:

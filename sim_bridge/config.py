@@ -264,6 +264,9 @@ class CameraFaults:
     marker_occlusion_probability: Annotated[Float, Field(ge=0.0, le=0.5)]  # [-]
     marker_occlusion_frames: Annotated[Int, Field(ge=1, le=1000)]  # [frames]
     seed: Annotated[Int, Field(ge=0)]
+    # The same for each painted tool band (arm.tool_bands; issue 15's tool-feature occlusion), for
+    # `marker_occlusion_frames` frames: the band is made transparent, so the grey tool under it shows.
+    tool_occlusion_probability: Annotated[Float, Field(ge=0.0, le=0.5)] = 0.0  # [-]
 
 
 @config_dataclass

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.errors import ConfigError
 from sim_bridge.config import CameraConfig
 from sim_bridge.handles import KinematicsSync, MjHandles, SimTime
 from sim_bridge.interfaces import StereoFrame
@@ -44,7 +45,7 @@ class SimCamera:
     time `clock`; `episode_seed` seeds the faults as in `_fault_rng`."""
 
     def __init__(self, mj: MjHandles, cfg: CameraConfig, kinematics: KinematicsSync, clock: SimTime,
-                 episode_seed: int | None) -> None:
+                 episode_seed: int | None, tool_band_geoms: tuple[str, ...] = ()) -> None:
         self._mj = mj
         self._kinematics = kinematics
         self._clock = clock
@@ -61,7 +62,11 @@ class SimCamera:
         model = mj.model
         self._model = model
         self._marker_geoms = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in MARKER_GEOMS]
+        self._band_geoms = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in tool_band_geoms]
+        if min(self._band_geoms, default=0) < 0:
+            raise ConfigError("tool_band_geoms", tool_band_geoms, "the names of the painted tool bands' geoms")
         self._occluded_for = [0] * len(MARKER_GEOMS)  # frames each marker stays hidden
+        self._band_hidden_for = [0] * len(self._band_geoms)  # ... and each tool band
 
     @property
     def streaming(self) -> bool:
@@ -130,17 +135,21 @@ class SimCamera:
         """Indices (into `sim_bridge.needle.MARKER_GEOMS`) of the markers hidden in the last streamed frame."""
         return tuple(k for k, n in enumerate(self._occluded_for) if n > 0)
 
+    @property
+    def occluded_tool_bands(self) -> tuple[int, ...]:
+        """Indices (into the kinematic config's `tool_features`) of the bands hidden in the last streamed frame."""
+        return tuple(k for k, n in enumerate(self._band_hidden_for) if n > 0)
+
     def _capture_occluded(self) -> StereoFrame:
-        """A streamed frame with the occlusion fault: each marker may start being hidden (both cameras) for
-        `marker_occlusion_frames` frames; a hidden marker's geom is made transparent for this render."""
+        """A streamed frame with the occlusion faults: each marker (each painted tool band) may start being
+        hidden (both cameras) for `marker_occlusion_frames` frames; a hidden geom is made transparent for this
+        render. The bands draw from the fault stream only when their probability is > 0, so every run
+        without it sees the same marker occlusions as before."""
         f = self._cfg.faults
-        for k in range(len(self._occluded_for)):
-            if self._occluded_for[k] > 0:
-                self._occluded_for[k] -= 1
-            if self._occluded_for[k] == 0 and f.marker_occlusion_probability > 0.0 \
-                    and self._rng.random() < f.marker_occlusion_probability:
-                self._occluded_for[k] = f.marker_occlusion_frames
-        hidden = [self._marker_geoms[k] for k in self.occluded_markers]
+        _occlude(self._occluded_for, f.marker_occlusion_probability, f.marker_occlusion_frames, self._rng)
+        _occlude(self._band_hidden_for, f.tool_occlusion_probability, f.marker_occlusion_frames, self._rng)
+        hidden = [self._marker_geoms[k] for k in self.occluded_markers] + [
+            self._band_geoms[k] for k in self.occluded_tool_bands]
         # A material's colour overrides the geom's: detach it while the geom is transparent.
         matid, rgba = self._model.geom_matid[hidden].copy(), self._model.geom_rgba[hidden].copy()
         self._model.geom_matid[hidden] = -1
@@ -160,5 +169,15 @@ class SimCamera:
             self._rng = self._fault_rng(episode_seed)
         self._pending.clear()
         self._occluded_for = [0] * len(MARKER_GEOMS)
+        self._band_hidden_for = [0] * len(self._band_geoms)
         self._latest = None
         self._next_due = self._first_due(self._clock.now())
+
+
+def _occlude(hidden_for: list[int], probability: float, frames: int, rng: np.random.Generator) -> None:
+    """Count down each part's hidden frames; a visible one starts being hidden with `probability` (in place)."""
+    for k in range(len(hidden_for)):
+        if hidden_for[k] > 0:
+            hidden_for[k] -= 1
+        if hidden_for[k] == 0 and probability > 0.0 and rng.random() < probability:
+            hidden_for[k] = frames

@@ -32,7 +32,7 @@ from sim_bridge.grasper import AssistantGrasper
 from sim_bridge.ground_truth import GroundTruth
 from sim_bridge.handles import KinematicsSync, TickCounter
 from sim_bridge.interfaces import StereoFrame
-from sim_bridge.psm_mjcf import check_arm_config
+from sim_bridge.psm_mjcf import check_arm_config, tool_band_geom
 from sim_bridge.reality_gap import JointGap
 from sim_bridge.scene import LEFT_CAMERA
 from sim_bridge.sim_arm import SimArm
@@ -147,7 +147,12 @@ class SimWorld:
     def camera(self) -> SimCamera:
         """The stereo endoscope; created (and streaming at its rate) on first use."""
         if self._camera is None:
-            self._camera = SimCamera(self._mj, self.cfg.camera, self._kinematics, self._ticks, self.episode_seed)
+            bands = []
+            if self.cfg.arm.tool_bands:
+                prefix = self.env.robots[0].robot_model.naming_prefix
+                bands = [prefix + tool_band_geom(f.name) for f in self.params.tool_features]
+            self._camera = SimCamera(self._mj, self.cfg.camera, self._kinematics, self._ticks, self.episode_seed,
+                                     tuple(bands))
         return self._camera
 
     def calibration_session(self) -> CalibrationSession:

@@ -300,3 +300,50 @@ def test_corrected_calibration_and_bad_input(rig, tool) -> None:
         c.T_rc_ee_corrected(np.diag([2.0, 1.0, 1.0, 1.0]))
     with pytest.raises(InvalidInput, match=r"uv_right must have shape \(3, 2\)"):
         ToolFeatureObservations.from_pixels(np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+def test_the_random_walk_grows_with_the_features_travel(rig, tool) -> None:
+    """``P += Q_per_m s`` for the s [m] the nominal centroid travelled between frames, on top of ``Q dt``."""
+    p, _ = tool_points()
+    f = LumpedErrorFilter(rig, tool)
+    none = ToolFeatureObservations.from_pixels(np.zeros((3, 2)), np.zeros((3, 2)), [False] * 3, [False] * 3)
+    f.update(0.0, none, p)
+    P0 = f.covariance
+    step = np.array([0.003, -0.004, 0.0])  # 5 mm
+    f.update(DT, none, p + step)
+    Q = np.diag([tool.position_psd] * 3 + [tool.rotation_psd] * 3)
+    Q_m = np.diag([tool.position_psd_per_m] * 3 + [tool.rotation_psd_per_m] * 3)
+    # The pivot moved with the features: the grown covariance is re-expressed about the new one.
+    expected = repivot(P0 + Q * DT + Q_m * 0.005, p.mean(axis=0), p.mean(axis=0) + step)
+    np.testing.assert_allclose(f.covariance, expected, rtol=1e-9, atol=1e-18)
+
+
+def test_an_error_that_changes_with_a_move_is_taken_up_at_the_new_configuration(rig, tool) -> None:
+    """The lumped error jumps by 0.8 mm over a 15 mm move (the bench's pre-grasp to grasp): with the travel
+    term the filter has it to within 0.15 mm after 0.3 s (8 frames) at rest; with the clock's walk alone it
+    is still > 0.3 mm off (0.03 and 0.41 mm on this seed)."""
+    rng = np.random.default_rng(3)
+    p0, _ = tool_points()
+    T_a = correction((0.001, -0.0005, 0.0015), (0.01, -0.01, 0.005))
+    move = np.array([0.0, 0.0, 0.015])
+    errors = {}
+    for name, cfg in (("travel", tool), ("clock", dataclasses.replace(tool, position_psd_per_m=0.0,
+                                                                       rotation_psd_per_m=0.0))):
+        f = LumpedErrorFilter(rig, cfg)
+        t = 0.0
+        for _ in range(125):  # 5 s at rest at the pre-grasp: converged on T_a
+            f.update(t, observe(rig, T_a, p0, 0.3, rng), p0)
+            t += DT
+        p1 = p0 + move
+        T_b = frames.transform(np.eye(3), [0.0003, 0.0002, -0.0007]) @ T_a  # 0.8 mm more, mostly depth
+        for k in range(1, 16):  # the move, 0.6 s, the error changing along it
+            w = k / 15
+            T_k = frames.transform(np.eye(3), w * (T_b[:3, 3] - T_a[:3, 3])) @ T_a
+            f.update(t, observe(rig, T_k, p0 + w * move, 0.3, rng), p0 + w * move)
+            t += DT
+        for _ in range(8):  # 0.3 s at rest at the grasp
+            c = f.update(t, observe(rig, T_b, p1, 0.3, rng), p1)
+            t += DT
+        errors[name] = _errors(c.T_corr, T_b, p1)[0]
+    assert errors["travel"] < 0.15e-3, errors
+    assert errors["clock"] > 0.3e-3, errors

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -24,7 +25,20 @@ CONFIG = REPO / "configs" / "robustness.yaml"
 
 def test_the_shipped_config_is_valid() -> None:
     cfg = build(RobustnessConfig, read_yaml(CONFIG))
-    assert set(cfg.sweeps) == set(FACTORS)
+    # Every factor but the tool bands' occlusion, which needs painted bands (robustness_tool_feedback.yaml).
+    assert set(cfg.sweeps) == set(FACTORS) - {"tool_occlusion_probability"}
+
+
+@pytest.mark.parametrize("name", ["robustness_tool_feedback.yaml", "tool_feedback_stress_40.yaml"])
+def test_the_tool_feedback_sweeps_are_valid_and_their_arms_apply(name: str) -> None:
+    cfg = build(RobustnessConfig, read_yaml(REPO / "configs" / name))
+    variants = robustness._variants(cfg)
+    assert {arm for _, arm, _ in variants} == {"on", "off"}
+    for _, arm, base in variants:
+        assert base.servo.tool_feedback is (arm == "on")
+        assert base.task.correct_at_grasp is (arm == "on")
+        assert base.task.replan_at_pregrasp is (arm == "on")
+        assert base.seed == cfg.seed
 
 
 @pytest.mark.parametrize(("sweeps", "key"), [
@@ -94,7 +108,7 @@ def test_sweep_runs_every_point_in_its_own_folder_and_tabulates(
     assert calls == [(0.0, 0.04, False), (2.0, 0.04, False), (2.0, 0.04, True)]
     assert point_dir(tmp_path, "pixel_noise_sigma", 2.0).is_dir()
     assert (tmp_path / "fig_robustness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "| pixel_noise_sigma [intensity levels] | 2 | 2 / 4 |" in (tmp_path / "report.md").read_text()
+    assert "| pixel_noise_sigma [intensity levels] | 2 | - | 2 / 4 |" in (tmp_path / "report.md").read_text()
 
 
 def test_kinematic_scale_scales_every_part_of_a_preset() -> None:
@@ -151,3 +165,50 @@ def test_an_interrupt_is_not_a_failed_point(tmp_path: Path, monkeypatch: pytest.
     cfg = build(RobustnessConfig, {"job": "robustness", "trials": 1, "sweeps": {"pixel_noise_sigma": [0.0]}})
     with pytest.raises(Interrupted):
         robustness.run(cfg, tmp_path, RunOptions())
+
+
+def test_presets_and_arms_multiply_the_points_on_identical_seeds(tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """`sim_configs` x `arms` (issue 15's tool-feedback sweep): every point once per preset and arm, in its own
+    folder, the arm's overrides applied to the base and nothing else changed."""
+    calls: list[tuple[str, bool, bool, float, int]] = []
+
+    def fake_run_on(cfg, sim_cfg, out, options, perturb=None):
+        calls.append((cfg.sim_config, cfg.servo.tool_feedback, cfg.task.correct_at_grasp,
+                      sim_cfg.camera.faults.tool_occlusion_probability, cfg.seed))
+        out.mkdir(parents=True, exist_ok=True)
+        with (out / TRIALS_FILE).open("w") as f:
+            for i in range(cfg.trials):  # feedback on succeeds everywhere, off on every other trial
+                ok = cfg.servo.tool_feedback or i % 2 == 0
+                f.write(json.dumps({"trial": i, "controller": cfg.controller, "outcome": "success" if ok else "fail",
+                                    "task_completed": ok, "tip_error_mm": 1.0, "tip_error_ws_mm": [1.0, 0.0, 0.0],
+                                    "task_time_s": 4.0}) + "\n")
+        return {}
+
+    monkeypatch.setattr(robustness, "run_on", fake_run_on)
+    cfg = build(RobustnessConfig, read_yaml(REPO / "configs" / "robustness_tool_feedback.yaml"))
+    cfg = dataclasses.replace(cfg, trials=2, sweeps={"tool_occlusion_probability": (0.0, 0.2)})
+    robustness.run(cfg, tmp_path, RunOptions())
+    presets = [Path(p).stem for p in cfg.sim_configs]
+    assert len(presets) == 2
+    assert len(calls) == 2 * len(cfg.arms) * 2
+    assert {c[4] for c in calls} == {cfg.seed}
+    for preset, sim in zip(presets, cfg.sim_configs, strict=True):
+        for arm, on in (("on", True), ("off", False)):
+            assert [c for c in calls if c[0] == sim and c[1] is on] == [(sim, on, on, 0.0, 0), (sim, on, on, 0.2, 0)]
+            assert point_dir(tmp_path, "tool_occlusion_probability", 0.2, preset, arm).is_dir()
+    rows = json.loads((tmp_path / "summary.json").read_text())["sweeps"]["tool_occlusion_probability"]
+    assert {(r["preset"], r["arm"], r["value"]): r["n_success"] for r in rows} == {
+        (p, a, v): (2 if a == "on" else 1) for p in presets for a in ("on", "off") for v in (0.0, 0.2)}
+    report = (tmp_path / "report.md").read_text()
+    assert f"| tool_occlusion_probability [-] | 0.2 | {presets[1]}/off | 1 / 2 |" in report
+
+
+def test_an_arm_overriding_a_key_the_base_lacks_is_refused_before_any_trial(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(robustness, "run_on", lambda *a, **k: pytest.fail("ran a trial"))
+    cfg = build(RobustnessConfig, {"job": "robustness", "trials": 1, "sweeps": {"latency_s": [0.0]},
+                                   "arms": {"on": [], "off": ["servo.no_such_switch=false"]}})
+    with pytest.raises(ConfigError) as info:
+        robustness.run(cfg, tmp_path, RunOptions())
+    assert info.value.key_path == "servo.no_such_switch"

@@ -323,3 +323,64 @@ def test_without_replan_the_pregrasp_goes_straight_on(psm: PSM) -> None:
     run(task, psm, grasped_script(psm), 30.0)
     reason = next(tr.reason for tr in task.transitions if tr.target is TaskState.GRASP)
     assert reason == "at pre-grasp"
+
+
+@pytest.mark.parametrize(("shift_m", "corrected"), [(0.0012, True), (0.0005, True), (0.0001, False),
+                                                    (0.005, False)])
+def test_correct_at_grasp_moves_the_grasp_with_the_relative_pose(psm: PSM, shift_m: float, corrected: bool) -> None:
+    """`correct_at_grasp`: the needle seen `shift_m` elsewhere once the arm is at the grasp pose (the frame
+    corrected there) moves the grasp by exactly that before the jaws close; under `grasp_correction_min_m`
+    (0.2 mm) or beyond `grasp_correction_max_m` (3 mm) the jaws close where they are, the reason logged."""
+    task = make_task(psm, correct_at_grasp=True)
+    moved = CENTRE_RC + np.array([0.0, shift_m, 0.0])
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        at_grasp = task.state is TaskState.GRASP and task._traj is not None and (
+            t >= task._traj_t0 + task._traj.duration)
+        later = task.state not in (TaskState.FOLLOW, TaskState.PLAN, TaskState.PREGRASP, TaskState.GRASP)
+        if task.state in (TaskState.VERIFY, TaskState.RETURN):
+            return grasped(t, task)
+        return estimate(t, moved if at_grasp or later or task._grasp_corrections else CENTRE_RC)
+
+    grasped = grasped_script(psm)
+    outs = run(task, psm, script, 12.0)
+    assert "close" in states(task)
+    at_close = next(o for o in outs if o.state is TaskState.CLOSE)
+    np.testing.assert_allclose(psm.fk(at_close.q)[:3, 3], moved if corrected else CENTRE_RC, atol=1e-9)
+    steps = [tr for tr in task.transitions if tr.source is TaskState.GRASP and tr.target is TaskState.GRASP]
+    assert len(steps) == int(corrected)
+    if corrected:
+        assert f"{shift_m * 1e3:.2f} mm" in steps[0].reason
+        # It settled at the grasp pose before correcting, and again before closing.
+        t_grasp = [tr.t for tr in task.transitions if tr.target is TaskState.GRASP]
+        assert t_grasp[1] - t_grasp[0] >= task.cfg.grasp_settle_s
+    close = next(tr.reason for tr in task.transitions if tr.target is TaskState.CLOSE)
+    if shift_m > task.cfg.grasp_correction_max_m:
+        assert "not trusted" in close
+    elif not corrected:
+        assert "the next step 0.10 mm" in close
+    # The setpoints never left the joint and velocity limits through the corrections.
+    Q = np.array([o.q for o in outs])
+    assert np.all(Q >= psm.lower - 1e-12)
+    assert np.all(Q <= psm.upper + 1e-12)
+    assert np.all(np.abs(np.diff(Q, axis=0)) / DT <= psm.max_velocity * (1 + 1e-9))
+
+
+def test_correct_at_grasp_stops_after_its_maximum(psm: PSM) -> None:
+    """A needle seen 1 mm further at every look (the relative pose never settles) gets
+    `grasp_corrections_max` corrections, then the jaws close."""
+    task = make_task(psm, correct_at_grasp=True, grasp_corrections_max=2)
+    grasped = grasped_script(psm)
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        if task.state in (TaskState.VERIFY, TaskState.RETURN):
+            return grasped(t, task)
+        at_grasp = task.state is TaskState.GRASP and task._traj is not None and (
+            t >= task._traj_t0 + task._traj.duration)
+        k = task._grasp_corrections + int(at_grasp)
+        return estimate(t, CENTRE_RC + np.array([0.001 * k, 0.0, 0.0]))
+
+    run(task, psm, script, 12.0)
+    steps = [tr for tr in task.transitions if tr.source is TaskState.GRASP and tr.target is TaskState.GRASP]
+    assert len(steps) == 2
+    assert "(2 corrections)" in next(tr.reason for tr in task.transitions if tr.target is TaskState.CLOSE)

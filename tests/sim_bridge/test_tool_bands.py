@@ -171,3 +171,38 @@ def test_orange_appears_only_with_tool_bands(world: SimWorld) -> None:
     while world.arm.is_busy():
         world.tick()
     assert orange_mask(world.camera.capture_now(apply_faults=False).left).sum() == 0
+
+
+def test_the_tool_occlusion_fault_hides_bands_in_streamed_frames() -> None:
+    """`camera.faults.tool_occlusion_probability`: a hidden band shows no orange where it projects, the others
+    still do; the bands are hidden for `marker_occlusion_frames` frames in a row."""
+    cfg = banded(load_sim_config("sim_default.yaml"))
+    faults = dataclasses.replace(cfg.camera.faults, tool_occlusion_probability=0.3, marker_occlusion_frames=2)
+    w = SimWorld(dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, faults=faults)))
+    try:
+        w.reset()
+        w.arm.move_jp(np.array([0.0, 0.0, 0.14, 0.0, 0.0, 0.0]))
+        while w.arm.is_busy():
+            w.tick()
+        gt = w.ground_truth
+        centres, depth = gt.rig.project(gt.tool_feature_points_world(), "left")
+        radius_px = [0.5 * f.diameter_m * gt.rig.intrinsics.fy / z for f, z in zip(w.params.tool_features, depth,
+                                                                                 strict=True)]
+        seen_hidden, seen_visible, last = 0, 0, None
+        for _ in range(round(40 / (cfg.camera.rate * w.period))):  # 40 frames
+            w.tick()
+            frame = w.camera.latest()
+            if frame is None or frame is last:
+                continue
+            last = frame
+            hidden = set(w.camera.occluded_tool_bands)
+            ys, xs = np.nonzero(orange_mask(frame.left))
+            for k in range(len(w.params.tool_features)):
+                near = bool(np.hypot(xs - centres[k, 0], ys - centres[k, 1]).min(initial=np.inf) <= radius_px[k])
+                assert near is (k not in hidden), (k, hidden)
+                seen_hidden += k in hidden
+                seen_visible += k not in hidden
+        assert seen_hidden >= 5
+        assert seen_visible >= 5
+    finally:
+        w.close()
