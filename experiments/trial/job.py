@@ -81,7 +81,7 @@ class PickupWorker:
         result = run_trial(self.setup, self.cfg, index, controller, video)
         if self.cfg.picture:
             plot_trial(self.out / f"trial_{index:03d}{suffix}.png", result.record, result.trace,
-                       result.estimate_errors)
+                       result.estimate_errors, result.tool_samples)
         return result.record.to_json()
 
     def close(self) -> None:

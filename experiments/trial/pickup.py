@@ -35,7 +35,7 @@ from experiments.trial.scorer import EstimateError, GroundTruthScorer
 from experiments.trial.summary import shortcuts
 from experiments.trial.timeline import state_durations, task_time
 from experiments.trial.tool_feedback import ToolFeedback
-from experiments.trial.tool_log import ToolCorrectionLog
+from experiments.trial.tool_log import CorrectionSample, ToolCorrectionLog
 from planner.errors import ConfigError
 from planner.grasp.params import NeedleGeometry
 from planner.grasp.plan import GraspPlanner
@@ -65,6 +65,7 @@ class TrialResult:
     record: TrialRecord
     trace: TrialTrace
     estimate_errors: tuple[EstimateError, ...]
+    tool_samples: tuple[CorrectionSample, ...] = ()  # tool feedback's score per frame (empty without it)
 
 
 def _register_episode(world: SimWorld, cal: Calibration, cfg: TrialConfig, episode_seed: int) -> Calibration:
@@ -182,4 +183,4 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
         gap=gap_log.report(),
         tool_feedback=None if tool is None or tool_log is None else {**tool.report(), "correction": tool_log.report()},
     )
-    return TrialResult(record, trace, score.estimate_errors)
+    return TrialResult(record, trace, score.estimate_errors, () if tool_log is None else tuple(tool_log.samples))

@@ -301,3 +301,24 @@ def test_the_joint_history_interpolates_at_the_capture_time() -> None:
     np.testing.assert_allclose(h.at(0.005), np.full(6, 2.5))
     np.testing.assert_allclose(h.at(-1.0), np.zeros(6))
     np.testing.assert_allclose(h.at(1.0), np.full(6, 9.0))
+
+
+def test_the_picture_gets_a_tool_feedback_column_when_there_are_samples(tmp_path: Path) -> None:
+    """trial_XXX.png: 2x2 without tool feedback, 2x3 with its per-frame samples (issue 15, "Report")."""
+    import matplotlib.image
+
+    from experiments.trial.picture import plot_trial
+    from experiments.trial.tool_log import CorrectionSample
+
+    values: dict[str, Any] = {name: None for name in FILE_FORMAT}
+    values.update(trial=0, outcome=GraspOutcome.SUCCESS, held=True, final_state=TaskState.DONE, controller="mpc",
+                  transitions=[(0.0, "home", "follow", "started"), (1.0, "grasp", "close", "at grasp pose")],
+                  end_reason="home", sim_time_s=2.0, suture_ready=True)
+    record = TrialRecord(**values)
+    trace = SimpleNamespace(t=[], tip_ws=[], needle_ws=[], grasp_frame=None, last_frame=None)
+    samples = [CorrectionSample(0.04 * k, 0.5, 1.0, 2.0, 2.5, "updated", 0.3, 0.9, 0.4, 0.8) for k in range(40)]
+    plot_trial(tmp_path / "plain.png", record, trace, [])  # type: ignore[arg-type]
+    plot_trial(tmp_path / "tool.png", record, trace, [], samples)  # type: ignore[arg-type]
+    plain, tool = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("plain", "tool"))
+    assert plain.shape[0] == tool.shape[0]
+    assert tool.shape[1] > 1.4 * plain.shape[1]
