@@ -41,6 +41,11 @@ targets:
     median_max: 10.0
     p99_max: 25.0
     source: "issue 14: markerless (features: wire) <= 10 ms median / 25 ms p99, one core, 640x480 stereo pair"
+  tool_feedback_frame_640x480:
+    unit: ms
+    median_max: 5.0
+    p99_max: 15.0
+    source: "our budget (issue 15): tool feedback runs on the perception worker once per 25 Hz frame, not in the 500 Hz / 1 kHz control loop; the markers+wire perception's own 5 ms / 15 ms (issue 14), so the two together stay within a quarter of the 40 ms frame period"
   control_step:
     unit: ms
     median_max: 1.0

@@ -128,6 +128,8 @@ class LumpedErrorFilter:
         self._Q_per_m = np.diag([config.position_psd_per_m] * 3 + [config.rotation_psd_per_m] * 3)
         self._pivot: Array | None = None
         self._centroid_nominal: Array | None = None  # the last frame's nominal feature centroid [m]
+        self._bands_cache: tuple[tuple[bytes, bytes, bytes], tuple[Array | None, Array, Array,
+                                                                   NDArray[np.bool_]]] | None = None
         self._t: float | None = None
         self._t_update: float | None = None
         self._lost = False
@@ -318,12 +320,20 @@ class LumpedErrorFilter:
 
     def _bands_at(self, T: Array, p: Array, axes: Array | None) -> tuple[Array | None, Array, Array,
                                                                           NDArray[np.bool_]]:
-        """Band offsets (2, n, 2) (None without band sizes), areas, extents and visibility at correction `T`."""
+        """Band offsets (2, n, 2) (None without band sizes), areas, extents and visibility at correction `T`.
+
+        The last answer is kept: `update` asks again for the very inputs `predict_features` asked for (the
+        band model is ~1 ms a call, most of a frame's cost)."""
         n = p.shape[0]
         if self.bands is None or axes is None:
             return None, np.full((2, n), np.nan), np.zeros((2, n)), np.ones((2, n), dtype=bool)
+        key = (T.tobytes(), p.tobytes(), axes.tobytes())
+        if self._bands_cache is not None and self._bands_cache[0] == key:
+            return self._bands_cache[1]
         img = band_images(self.rig, frames.apply(T, p), axes @ T[:3, :3].T, self.bands)
-        return img.offset_px, img.area_px, img.extent_px, img.visible
+        out = (img.offset_px, img.area_px, img.extent_px, img.visible)
+        self._bands_cache = (key, out)
+        return out
 
     def _set_pivot(self, p: Array) -> None:
         """Grow the covariance with the features' travel since the last call, then re-express the error about

@@ -24,6 +24,7 @@ from experiments.bench.item import Item
 from experiments.bench.kinematics import kinematics_items
 from experiments.bench.servo import control_step_item, controller_comparison, controller_items
 from experiments.bench.simulator import simulator_items
+from experiments.bench.tool_feedback import tool_feedback_item
 from experiments.bench.tracker import tracker_comparison
 from experiments.bench.trial import whole_trial
 from planner.kinematics import PSM
@@ -81,6 +82,7 @@ GROUPS = (
     Group(("perception_640x480", "perception_1280x1024"), lambda r: perception_items(r.seed, r.n_frames)),
     Group(("perception_markers_640x480", "perception_markers_wire_640x480", "perception_wire_640x480"),
           lambda r: rendered_perception_items(r.n_frames)),
+    Group(("tool_feedback_frame_640x480",), lambda r: [tool_feedback_item(r.n_frames)]),
     Group(("marker_detection_640x480", "triangulation_3pts", "kf_step"),
           lambda r: [detection_item(r.seed, r.n_frames), triangulation_item(r.seed, r.n_inputs),
                      kf_item(r.seed, r.repeats)]),

@@ -29,8 +29,8 @@ REQUIRED_ITEMS = {"fk_numpy", "fk_casadi", "fk_pinocchio", "jacobian_numpy", "ja
                   "dls_ik", "ruckig_7dof", "ruckig_path_3step", "mpc_step_n10", "mpc_step_n20", "dls_step",
                   "control_step", "grasp_plan", "perception_640x480", "perception_1280x1024",
                   "perception_markers_640x480", "perception_markers_wire_640x480", "perception_wire_640x480",
-                  "marker_detection_640x480", "triangulation_3pts", "kf_step", "sim_step", "stereo_render_640x480",
-                  "whole_trial"}
+                  "tool_feedback_frame_640x480", "marker_detection_640x480", "triangulation_3pts", "kf_step",
+                  "sim_step", "stereo_render_640x480", "whole_trial"}
 SINGLE_RUN_ITEMS = {"whole_trial"}  # n = 1 by design (one whole trial)
 # Items whose counts do not depend on what ran before them in the process (each builds its own inputs).
 ISOLATED = ("dls_ik", "mpc_step_n10", "control_step", "kf_step")
@@ -83,6 +83,7 @@ def test_quick_bench_schema(quick: tuple[Path, dict]) -> None:
     for name in ("perception_markers_640x480", "perception_markers_wire_640x480", "perception_wire_640x480"):
         # a pose in every MuJoCo frame
         assert items[name]["count"]["failures"] == 0, name
+    assert items["tool_feedback_frame_640x480"]["count"]["failures"] == 0  # no correction refused
     assert items["kf_step"]["count"] == {"name": "points_fused", "median": 6.0, "p99": 6.0, "max": 6, "failures": 0}
     # The simulator ticks without rendering; its real-time factor is period / median.
     sim = items["sim_step"]
