@@ -68,9 +68,10 @@ class MPCProblem:
 
     Cost, in integral form (each term times its step length, so weights do not depend on h):
       ``h_k (w_p |Jp u_k - v*_k|^2 + w_R |Jw u_k - w*_k|^2 + w_v |u_k|^2) + w_a |u_k - u_{k-1}|^2 / h_k``
-    where ``v*_k = -(r_0 / tau) exp(-t_k / tau)`` is the tip velocity of the reference error decay
-    (``r_0`` = tip minus goal) and ``w*_k`` its rotational twin. Unconstrained and without the small
-    regularisers, the first move is the DLS law with gain 1/tau: the ablation then compares constraint
+    where ``v*_k = v_goal - (r_0 / tau) exp(-t_k / tau)`` is the tip velocity of the reference error decay
+    (``r_0`` = tip minus goal) about the goal's constant-velocity prediction (``v_goal`` =
+    `ServoTarget.v_rc`, 0 for a still goal; issue 16) and ``w*_k`` its rotational twin. Unconstrained and
+    without the small regularisers, the first move is the DLS law with gain 1/tau: the ablation then compares constraint
     handling, not tuning. (Tracking positions instead made the receding horizon overshoot, since the
     horizon is shorter than the braking time.)
 
@@ -237,6 +238,8 @@ class MPCProblem:
         self._r_q = (1.0 / (v_max * T))[None, :]  # (1, n) joint-position rows
         self._theta_A = np.zeros(self._A_map.K.shape[1])
         self._theta_g = np.zeros(2 * n)
+        # A moving goal adds -2 h_k w_p Jp^T v_goal / s to step k's gradient (the v_goal part of v*_k).
+        self._goal_velocity_weights = -2.0 * h / s
 
     def csc(self, sparsity: ca.Sparsity, nz: NDArray[np.float64]) -> sp.csc_matrix:
         """A scipy CSC matrix with CasADi's (column-compressed) sparsity pattern and these nonzeros."""
@@ -273,6 +276,8 @@ class MPCProblem:
         self._theta_g[:n] = lin
         self._theta_g[n:] = u_prev
         g = self._g_map(self._theta_g)
+        if target.v_rc is not None:  # a still goal leaves the gradient exactly as it was
+            g[n * N:] += np.kron(self._goal_velocity_weights, self.w_position * (Jp.T @ target.v_rc))
 
         # Displacements of the braking plan (N, n): the position rows are relaxed to contain it, so the QP
         # is feasible by construction. The relaxation is zero unless the setpoint is already at a

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from estimation.state import NeedleEstimate
 from planner.checks import as_transform, as_vector
 from planner.frames import inverse
 
@@ -54,3 +55,14 @@ def pbvs_error(p_target_ee: ArrayLike, T_ws_ee: ArrayLike, T_rc_ws: ArrayLike, T
     target_rc = B[:3, :3] @ s_target_ws + B[:3, 3]
     return PBVSError(s_target_ws=s_target_ws, s_tip_ws=s_tip_ws, e_ws=e_ws, e_rc=B[:3, :3] @ e_ws,
                      target_rc=target_rc)
+
+
+def point_velocity_ee(est: NeedleEstimate, point_needle: ArrayLike) -> NDArray[np.float64] | None:
+    """The velocity [m/s] in /ee of the needle-frame point `point_needle` [m] by the estimate's filtered
+    velocities (``v + w x (R p)``), or None if the estimate has no pose or no velocity."""
+    if est.velocity is None or est.T_ee_needle is None:
+        return None
+    v = np.asarray(est.velocity, dtype=np.float64)
+    if est.angular_velocity is None:
+        return v.copy()
+    return v + np.cross(est.angular_velocity, est.T_ee_needle[:3, :3] @ as_vector(point_needle, 3, "point_needle"))

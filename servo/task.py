@@ -50,8 +50,9 @@ from planner.trajectory import CheckedPaths, JointState, JointTrajectory, Motion
 from servo.controller import Controller
 from servo.errors import TaskInvariantError
 from servo.freshness import StreamLatency
+from servo.grasp_check import needle_rise_ws
 from servo.grasp_correction import correct_grasp
-from servo.pbvs import pbvs_error
+from servo.pbvs import pbvs_error, point_velocity_ee
 from servo.task_types import (
     TERMINAL,
     GraspPlanLike,
@@ -187,9 +188,18 @@ class PickupTask:
             return est.T_rc_needle
         return self.T_rc_ee @ est.T_ee_needle  # type: ignore[operator]
 
-    def _servo(self, target_rc: NDArray[np.float64]) -> None:
-        cmd = self.controller.step(ServoTarget.position(target_rc))
+    def _servo(self, target: ServoTarget) -> None:
+        cmd = self.controller.step(target)
         self._q, self._qd = cmd.q, cmd.qd
+
+    def _follow_target(self, target_rc: NDArray[np.float64], est: NeedleEstimate | None) -> ServoTarget:
+        """FOLLOW's goal; with `predict_target`, moving with the followed point's filtered velocity (the
+        needle filter's constant-velocity prediction over the MPC's horizon: `ServoTarget.v_rc`)."""
+        target = ServoTarget.position(target_rc)
+        if not self.cfg.predict_target or est is None:
+            return target
+        v_ee = point_velocity_ee(est, self.cfg.follow_point_needle)
+        return target if v_ee is None else target.moving(self.T_rc_ee[:3, :3] @ v_ee)
 
     def _hold(self) -> None:
         """Brake to rest at the acceleration limits and stay there (no target is extrapolated)."""
@@ -235,7 +245,7 @@ class PickupTask:
                 T_ee_needle = _require(_require(estimate, "an estimate").T_ee_needle, "a needle pose")
                 p_ee = T_ee_needle[:3, :3] @ np.array(self.cfg.follow_point_needle) + T_ee_needle[:3, 3]
                 err = pbvs_error(p_ee, self.T_ws_ee, self.T_rc_ws, self.psm.fk(self._q), self.cfg.follow_offset_ws)
-                self._servo(err.target_rc)
+                self._servo(self._follow_target(err.target_rc, estimate))
                 mode = "servo"
                 if estimate is not None and estimate.still and estimate.status is TrackStatus.TRACKING:
                     self._still_since = t if self._still_since is None else self._still_since
@@ -420,23 +430,9 @@ class PickupTask:
             self._go(t, TaskState.VERIFY, "jaw closed; lifting")
 
     def _rise_ws(self, before: NeedleEstimate, after: NeedleEstimate) -> NDArray[np.float64]:
-        """The needle's displacement in ws [m] between two estimates: the mean over the markers seen in both
-        images in both estimates, else the centre's (see the class docstring)."""
-        Tb = self.T_rc_ee @ _require(before.T_ee_needle, "a needle pose")
-        Ta = self.T_rc_ee @ _require(after.T_ee_needle, "a needle pose")
-        seen = []
-        if self.marker_points_needle is not None:
-            both_b = {o.marker for o in before.observations if o.in_both}
-            seen = sorted(o.marker for o in after.observations if o.in_both and o.marker in both_b)
-        if seen:
-            m = np.c_[self.marker_points_needle[seen], np.ones(len(seen))].T  # (4, k) homogeneous
-            d_rc = ((Ta @ m)[:3] - (Tb @ m)[:3]).mean(axis=1)
-            self.verify_measure = "markers " + ", ".join(k.name for k in seen)
-        else:
-            d_rc = Ta[:3, 3] - Tb[:3, 3]
-            self.verify_measure = "centre"
-        self.verify_measure += f"; before the lift: {self._before_source}"
-        return self.T_rc_ws[:3, :3].T @ d_rc
+        rise, measure = needle_rise_ws(before, after, self.T_rc_ee, self.T_rc_ws, self.marker_points_needle)
+        self.verify_measure = f"{measure}; before the lift: {self._before_source}"
+        return rise
 
     def _finish_verify(self, t: float, est: NeedleEstimate | None) -> None:
         if est is None or self._lift_before is None:

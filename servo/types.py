@@ -17,10 +17,17 @@ class ServoTarget:
     """A tool-tip goal in /rc: position [m], and optionally a rotation to track.
 
     Build with `ServoTarget.position(p)` or `ServoTarget.pose(T)`; both reject NaN and bad shapes.
+    `moving(v)` adds the goal's velocity `v_rc` [m/s] in /rc (issue 16): the MPC tracks the goal's
+    constant-velocity prediction over its horizon with it; the DLS law ignores it and reacts to the error.
     """
 
     p_rc: NDArray[np.float64]
     R_rc: NDArray[np.float64] | None = None
+    v_rc: NDArray[np.float64] | None = None
+
+    def moving(self, v_rc: ArrayLike) -> ServoTarget:
+        """This goal, moving at `v_rc` [m/s] in /rc."""
+        return ServoTarget(self.p_rc, self.R_rc, as_vector(v_rc, 3, "v_rc"))
 
     @classmethod
     def position(cls, p_rc: ArrayLike) -> ServoTarget:
@@ -34,6 +41,8 @@ class ServoTarget:
     def __post_init__(self) -> None:
         if self.p_rc.shape != (3,) or not np.isfinite(self.p_rc).all():
             raise InvalidInput(f"p_rc must be a finite (3,) vector, got {self.p_rc!r}")
+        if self.v_rc is not None and (self.v_rc.shape != (3,) or not np.isfinite(self.v_rc).all()):
+            raise InvalidInput(f"v_rc must be a finite (3,) vector [m/s], got {self.v_rc!r}")
 
 
 class CommandSource(StrEnum):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -384,3 +385,33 @@ def test_correct_at_grasp_stops_after_its_maximum(psm: PSM) -> None:
     steps = [tr for tr in task.transitions if tr.source is TaskState.GRASP and tr.target is TaskState.GRASP]
     assert len(steps) == 2
     assert "(2 corrections)" in next(tr.reason for tr in task.transitions if tr.target is TaskState.CLOSE)
+
+
+@pytest.mark.parametrize("predict", [False, True])
+def test_predict_target_hands_the_mpc_the_needles_constant_velocity_prediction(psm: PSM, predict: bool) -> None:
+    """`predict_target` (issue 16): FOLLOW's goal carries the followed point's filtered velocity, in /rc, so
+    the MPC tracks the goal's constant-velocity extrapolation; off, the goal is still (the paper's law)."""
+    v_ee, w_ee = np.array([0.004, -0.003, 0.002]), np.array([0.0, 0.0, 0.5])
+    point = (0.002, 0.0, 0.0)
+    task = make_task(psm, predict_target=predict, follow_point_needle=point)
+    seen = []
+    step = task.controller.step
+
+    def recording(target):
+        seen.append(target)
+        return step(target)
+
+    task.controller.step = recording  # type: ignore[method-assign]
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        e = estimate(t, CENTRE_RC + v_ee * t, still=False)
+        return dataclasses.replace(e, velocity=v_ee, angular_velocity=w_ee)
+
+    run(task, psm, script, 0.2)
+    assert task.state is TaskState.FOLLOW
+    assert seen
+    for target in seen:
+        if predict:  # the point 2 mm off the centre also turns at 0.5 rad/s about z: + w x p
+            np.testing.assert_allclose(target.v_rc, v_ee + np.cross(w_ee, point), rtol=0, atol=1e-15)
+        else:
+            assert target.v_rc is None
