@@ -33,6 +33,7 @@ streams `TaskOutput.q` with ``servo_jp`` and `TaskOutput.jaw` with ``jaw/servo_j
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TypeVar
 
@@ -120,6 +121,7 @@ class PickupTask:
         self._plan_needle: NDArray[np.float64] | None = None  # T_rc_needle the adopted plan was made on
         self._planning_needle: NDArray[np.float64] | None = None  # ... and the one being planned on
         self._grasp_corrections = 0
+        self._legs: list[NDArray[np.float64]] = []  # the rest of a correction's retreat and new approach
         self._lift_before: NeedleEstimate | None = None
         self.verify_measure = ""  # how the last VERIFY measured the rise ('markers TAIL, TIP' or 'centre')
         self._t_plan = math.inf
@@ -266,6 +268,7 @@ class PickupTask:
                     if isinstance(result, PlannerError):
                         raise result
                     self._plan, self._plan_needle, self._grasp_corrections = result, self._planning_needle, 0
+                    self._legs = []
                     traj = self.paths.plan(self._setpoint7(), np.append(result.q_pregrasp, self.cfg.jaw_open_rad),
                                            "pregrasp")
                     self._check_approach(result)
@@ -360,6 +363,9 @@ class PickupTask:
 
     def _at_grasp(self, t: float) -> None:
         """At the grasp pose: close, or with `correct_at_grasp` first correct it (`_grasp_correction`)."""
+        if self._legs:  # a correction's retreat and new approach: the next leg, checked when it was planned
+            self._start_trajectory(t, self._legs.pop(0), self.cfg.jaw_open_rad, "grasp correction")
+            return
         step, why = self._grasp_correction(t)
         if step is None:
             return  # settling, or waiting for an estimate captured here: hold
@@ -392,18 +398,32 @@ class PickupTask:
                                 self._T_rc_needle(est), self._q)
         except Unreachable as exc:
             return False, f"; the corrected grasp is unreachable ({exc}): not corrected"
-        if fix.shift_m > c.grasp_correction_max_m:
-            return False, (f"; correction of {fix.shift_m * 1e3:.1f} mm > {c.grasp_correction_max_m * 1e3:g} mm "
+        if fix.shift_m > c.grasp_correction_limit_m:
+            return False, (f"; correction of {fix.shift_m * 1e3:.1f} mm > {c.grasp_correction_limit_m * 1e3:g} mm "
                            "not trusted")
         if fix.shift_m < c.grasp_correction_min_m:
             return False, done + f"; the next step {fix.shift_m * 1e3:.2f} mm"
+        legs, how = [fix.q], ""
+        if fix.shift_m > c.grasp_correction_max_m:  # not sideways between open jaws round the wire: back out first
+            try:
+                q_pre_plan = np.asarray(plan.q_pregrasp)
+                q_pre = correct_grasp(self.psm, _require(self._plan_needle, "the plan's needle pose"), q_pre_plan,
+                                      self._T_rc_needle(est), q_pre_plan).q
+            except Unreachable as exc:
+                return False, f"; the corrected pre-grasp is unreachable ({exc}): not corrected"
+            legs, how = [np.asarray(plan.q_pregrasp), q_pre, fix.q], "; back to the pre-grasp, approached again"
         try:
-            path = self.paths.plan(self._setpoint7(), np.append(fix.q, c.jaw_open_rad), "grasp correction")
+            path = self.paths.plan(self._setpoint7(), np.append(legs[0], c.jaw_open_rad), "grasp correction")
+            rest = np.zeros(7)
+            for a, b in itertools.pairwise(legs):
+                self.paths.plan(JointState(np.append(a, c.jaw_open_rad), rest, rest), np.append(b, c.jaw_open_rad),
+                                "grasp correction")
             self._check_approach_from_here_q(fix.q)
         except PathOutsideLimits as exc:
             return False, f"; correction path refused ({exc}): not corrected"
+        self._legs = legs[1:]
         return path, (f"corrected on the relative pose seen here: {fix.shift_m * 1e3:.2f} mm, "
-                      f"{math.degrees(fix.angle_rad):.2f} deg")
+                      f"{math.degrees(fix.angle_rad):.2f} deg{how}")
 
     def _check_approach_from_here(self, plan: GraspPlanLike) -> None:
         """The re-planned grasp's close path, from rest at its grasp pose (the grasp path itself is checked

@@ -85,14 +85,19 @@ class TaskConfig:
     # the newest estimate captured there, up to `grasp_corrections_max` times, until a step is under
     # `grasp_correction_min_m`. 0.3 s is ~7 frames at 25 Hz: with tool feedback, the frames the correction
     # averages at this configuration (its random walk grows with the travel, configs/estimation.yaml).
-    # 0.2 mm: the correction's own frame-to-frame jitter at rest. A step beyond 3 mm is not trusted and the
-    # jaws close where they are (logged): ~4x the lumped error's change over the last 15 mm (0.8 mm,
-    # docs/tool-feedback.md), and a third of the open jaws' span at their tips (60 deg, 10 mm jaws: ~10 mm).
+    # 0.2 mm: the correction's own frame-to-frame jitter at rest. A step beyond `grasp_correction_max_m`
+    # (3 mm: ~4x the dVRK bench's change of the lumped error over the last 15 mm, 0.8 mm, docs/tool-feedback.md,
+    # and a third of the open jaws' span at their tips, 60 deg and 10 mm jaws: ~10 mm) is not made sideways
+    # between the open jaws round the wire: the arm backs out to the pre-grasp, moves to the pre-grasp
+    # corrected alike, and approaches again (the SRC preset's hidden joint errors change the lumped error by
+    # up to ~5 mm between the follow and the grasp configurations). A step beyond `grasp_correction_limit_m`
+    # (10 mm, ~2x that) is not trusted: the jaws close where they are (logged).
     correct_at_grasp: Bool = False
     grasp_settle_s: Float = Field(0.3, ge=0.0, le=10.0)
     grasp_corrections_max: Int = Field(2, ge=1, le=10)
     grasp_correction_min_m: Float = Field(0.0002, ge=0.0, le=0.01)
     grasp_correction_max_m: Float = Field(0.003, ge=0.0, le=0.02)
+    grasp_correction_limit_m: Float = Field(0.010, ge=0.0, le=0.05)
     follow_timeout_s: Float = Field(120.0, ge=0.1, le=3600.0)
     motion_timeout_s: Float = Field(20.0, ge=0.1, le=3600.0)  # each trajectory state
 

@@ -327,11 +327,12 @@ def test_without_replan_the_pregrasp_goes_straight_on(psm: PSM) -> None:
 
 
 @pytest.mark.parametrize(("shift_m", "corrected"), [(0.0012, True), (0.0005, True), (0.0001, False),
-                                                    (0.005, False)])
+                                                    (0.005, True), (0.012, False)])
 def test_correct_at_grasp_moves_the_grasp_with_the_relative_pose(psm: PSM, shift_m: float, corrected: bool) -> None:
     """`correct_at_grasp`: the needle seen `shift_m` elsewhere once the arm is at the grasp pose (the frame
-    corrected there) moves the grasp by exactly that before the jaws close; under `grasp_correction_min_m`
-    (0.2 mm) or beyond `grasp_correction_max_m` (3 mm) the jaws close where they are, the reason logged."""
+    corrected there) moves the grasp by exactly that before the jaws close; beyond `grasp_correction_max_m`
+    (3 mm) by backing out to the pre-grasp and approaching again; under `grasp_correction_min_m` (0.2 mm) or
+    beyond `grasp_correction_limit_m` (10 mm) the jaws close where they are, the reason logged."""
     task = make_task(psm, correct_at_grasp=True)
     moved = CENTRE_RC + np.array([0.0, shift_m, 0.0])
 
@@ -356,7 +357,15 @@ def test_correct_at_grasp_moves_the_grasp_with_the_relative_pose(psm: PSM, shift
         t_grasp = [tr.t for tr in task.transitions if tr.target is TaskState.GRASP]
         assert t_grasp[1] - t_grasp[0] >= task.cfg.grasp_settle_s
     close = next(tr.reason for tr in task.transitions if tr.target is TaskState.CLOSE)
-    if shift_m > task.cfg.grasp_correction_max_m:
+    retreat = task.cfg.grasp_correction_max_m < shift_m <= task.cfg.grasp_correction_limit_m
+    if corrected:
+        assert ("back to the pre-grasp" in steps[0].reason) is retreat
+        # A retreat backs out to the planned pre-grasp (along the approach), then approaches the moved grasp.
+        after = [o for o in outs if o.t >= steps[0].t and o.state is TaskState.GRASP]
+        q_pre = task.grasp_planner.plan(transform(np.eye(3), CENTRE_RC), psm.q_home).q_pregrasp
+        nearest = min(np.linalg.norm(psm.fk(o.q)[:3, 3] - psm.fk(q_pre)[:3, 3]) for o in after)
+        assert bool(nearest < 1e-9) is retreat
+    if shift_m > task.cfg.grasp_correction_limit_m:
         assert "not trusted" in close
     elif not corrected:
         assert "the next step 0.10 mm" in close
