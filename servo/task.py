@@ -44,7 +44,7 @@ from estimation.state import NeedleEstimate, TrackStatus
 from planner.checks import as_transform, as_vector
 from planner.command_rules import CommandLimits, CommandRules
 from planner.errors import ConfigError, PathOutsideLimits, PlannerError, Unreachable
-from planner.frames import transform
+from planner.frames import inverse, transform
 from planner.ik import analytic_ik
 from planner.kinematics import PSM
 from planner.trajectory import CheckedPaths, JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
@@ -133,6 +133,13 @@ class PickupTask:
         self._last_measured: NeedleEstimate | None = None  # newest valid estimate with status TRACKING
         self._q_lift: NDArray[np.float64] | None = None
         self.latency = StreamLatency(self.cfg.latency_window_frames)  # measured when `latency_aware`
+
+    def set_camera_calibration(self, T_rc_ee: ArrayLike) -> None:
+        """The camera's calibration in /rc changed (tool feedback's correction, docs/tool-feedback.md): every
+        later use of an estimate's pose in /ee (FOLLOW, VERIFY, a pose without ``T_rc_needle``) maps through
+        `T_rc_ee`; /ws stays where `T_rc_ws` puts it (the follow offset and the lift are along its z)."""
+        self.T_rc_ee = as_transform(T_rc_ee, "T_rc_ee")
+        self.T_ws_ee = inverse(self.T_rc_ws) @ self.T_rc_ee
 
     # ---------------------------------------------------------------------------------------- helpers
 

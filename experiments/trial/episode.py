@@ -105,6 +105,7 @@ class Episode:
         for frame in self._perception.ready(t):  # with no perception latency: the frame just delivered
             if self.tool is not None:  # first the correction, so that this frame's estimate is mapped with it
                 self.tool.on_frame(frame)
+                self.task.set_camera_calibration(self.tool.pipeline.T_rc_ee)  # FOLLOW and VERIFY map through it
             self.estimate = self.pipeline.process(frame.left, frame.right, frame.t)
             for o in self.observers:
                 o.on_frame(frame, self.estimate, self.task.state)

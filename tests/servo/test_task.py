@@ -424,3 +424,24 @@ def test_predict_target_hands_the_mpc_the_needles_constant_velocity_prediction(p
             np.testing.assert_allclose(target.v_rc, v_ee + np.cross(w_ee, point), rtol=0, atol=1e-15)
         else:
             assert target.v_rc is None
+
+
+def test_follow_maps_the_estimate_through_a_changed_camera_calibration(psm: PSM) -> None:
+    """`set_camera_calibration` (tool feedback's corrected T_rc_ee): FOLLOW's goal is the needle seen in /ee
+    mapped through the new calibration, the follow offset still along /ws z."""
+    task = make_task(psm)
+    seen = []
+    step = task.controller.step
+
+    def recording(target):
+        seen.append(target)
+        return step(target)
+
+    task.controller.step = recording  # type: ignore[method-assign]
+    T_rc_ee = transform(np.eye(3), [0.002, -0.001, 0.0015])  # the correction moved the camera 2.7 mm in /rc
+    task.start(0.0, psm.q_home)
+    task.set_camera_calibration(T_rc_ee)
+    task.step(DT, estimate(DT, CENTRE_RC, still=False))
+    expected = T_rc_ee[:3, 3] + CENTRE_RC + np.array(task.cfg.follow_offset_ws)  # T_rc_ws = I: /ws is /rc
+    np.testing.assert_allclose(seen[-1].p_rc, expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(task.T_rc_ws, np.eye(4))
