@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 from planner.errors import NeedlePickupError
+
+_T = TypeVar("_T")
 
 
 class ServoError(NeedlePickupError):
@@ -45,3 +49,10 @@ class UnsupportedSolverVersion(ServoError):
 
 class TaskInvariantError(ServoError):
     """The task state machine reached a state without the data it needs: a bug, reported loudly."""
+
+
+def require(value: _T | None, what: str) -> _T:
+    """`value`, or a `TaskInvariantError` (a bug, not bad input) if the state machine lost it."""
+    if value is None:
+        raise TaskInvariantError(f"internal: the task expected {what} here")
+    return value

@@ -33,9 +33,7 @@ streams `TaskOutput.q` with ``servo_jp`` and `TaskOutput.jaw` with ``jaw/servo_j
 
 from __future__ import annotations
 
-import itertools
 import math
-from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,11 +47,11 @@ from planner.ik import analytic_ik
 from planner.kinematics import PSM
 from planner.trajectory import CheckedPaths, JointState, JointTrajectory, MotionLimits, TrajectoryPlanner
 from servo.controller import Controller
-from servo.errors import TaskInvariantError
+from servo.errors import require
 from servo.freshness import StreamLatency
 from servo.grasp_check import needle_rise_ws
-from servo.grasp_correction import correct_grasp
 from servo.pbvs import pbvs_error, point_velocity_ee
+from servo.task_corrections import EndOfMoveCorrections
 from servo.task_types import (
     TERMINAL,
     GraspPlanLike,
@@ -65,17 +63,8 @@ from servo.task_types import (
 )
 from servo.types import ServoTarget
 
-_T = TypeVar("_T")
 
-
-def _require(value: _T | None, what: str) -> _T:
-    """`value`, or a `TaskInvariantError` (a bug, not bad input) if the state machine lost it."""
-    if value is None:
-        raise TaskInvariantError(f"internal: the task expected {what} here")
-    return value
-
-
-class PickupTask:
+class PickupTask(EndOfMoveCorrections):
     """The paper's protocol as a state machine (module docstring), stepped once per control tick.
 
     `marker_points_needle` (3, 3) [m], the marker centres in the needle frame in `MarkerId` order (the
@@ -169,11 +158,11 @@ class PickupTask:
         self.paths.plan(JointState(q, rest, rest), np.append(plan.q, self.cfg.jaw_closed_rad), "close")
 
     def _elapsed_beyond(self, t: float, extra_s: float) -> bool:
-        return t - self._traj_t0 >= _require(self._traj, "a trajectory").duration + extra_s
+        return t - self._traj_t0 >= require(self._traj, "a trajectory").duration + extra_s
 
     def _play(self, t: float) -> bool:
         """Advance the running trajectory to time t; True when it has finished."""
-        traj = _require(self._traj, "a running trajectory")
+        traj = require(self._traj, "a running trajectory")
         local = min(t - self._traj_t0, traj.duration)
         s = traj.at_time(max(local, 0.0))
         self._q, self._qd, self._jaw = s.q[:6].copy(), s.qd[:6].copy(), float(s.q[6])
@@ -251,7 +240,7 @@ class PickupTask:
                 self._hold()
                 self._still_since = None
             else:
-                T_ee_needle = _require(_require(estimate, "an estimate").T_ee_needle, "a needle pose")
+                T_ee_needle = require(require(estimate, "an estimate").T_ee_needle, "a needle pose")
                 p_ee = T_ee_needle[:3, :3] @ np.array(self.cfg.follow_point_needle) + T_ee_needle[:3, 3]
                 err = pbvs_error(p_ee, self.T_ws_ee, self.T_rc_ws, self.psm.fk(self._q), self.cfg.follow_offset_ws)
                 self._servo(self._follow_target(err.target_rc, estimate))
@@ -270,7 +259,7 @@ class PickupTask:
             if not valid:
                 self._planning = None
                 self._go(t, TaskState.FOLLOW, "estimate lost or stale while planning")
-            elif (result := self._plan_result(t, _require(estimate, "an estimate"))) is not None:
+            elif (result := self._plan_result(t, require(estimate, "an estimate"))) is not None:
                 try:
                     if isinstance(result, PlannerError):
                         raise result
@@ -305,7 +294,7 @@ class PickupTask:
             if self._play(t) and self._elapsed_beyond(t, self.cfg.jaw_settle_s):
                 # The needle before the lift: the newest measured estimate taken after the jaw closed; if the
                 # jaws hid too much for one, the newest since PLAN (the assistant held the needle still since).
-                closed_at = self._traj_t0 + _require(self._traj, "a trajectory").duration
+                closed_at = self._traj_t0 + require(self._traj, "a trajectory").duration
                 before = self._measured_since(closed_at)
                 self._before_source = "after closing"
                 if before is None:
@@ -316,7 +305,7 @@ class PickupTask:
             if self._play(t) and self._elapsed_beyond(t, self.cfg.lift_hold_s):
                 # After: the newest measured estimate taken while holding at the top (one dropped or late
                 # frame at this very tick must not fail a held grasp; one from before the lift never counts).
-                lifted_at = self._traj_t0 + _require(self._traj, "a trajectory").duration
+                lifted_at = self._traj_t0 + require(self._traj, "a trajectory").duration
                 self._finish_verify(t, self._measured_since(lifted_at))
         else:
             mode = "idle"
@@ -337,109 +326,6 @@ class PickupTask:
             return None
         self._planning = None
         return answer
-
-    def _pregrasp_plan(self, t: float, est: NeedleEstimate | None) -> tuple[GraspPlanLike | None, str]:
-        """The grasp to take from the pre-grasp: the first plan, or with `replan_at_pregrasp` one made
-        `pregrasp_settle_s` after arriving on the newest valid estimate (None: not ready yet, hold); the
-        second part is the reason for the log."""
-        first = _require(self._plan, "a grasp plan")
-        c = self.cfg
-        if not c.replan_at_pregrasp:
-            return first, ""
-        arrived = self._traj_t0 + _require(self._traj, "a trajectory").duration
-        if t - arrived < c.pregrasp_settle_s:
-            return None, ""
-        if est is None:
-            return (first, "; no valid estimate to re-plan on: the first plan") if (
-                t - arrived >= c.pregrasp_settle_s + 1.0) else (None, "")
-        result = self._plan_result(t, est)
-        if result is None:
-            return None, ""
-        if isinstance(result, PlannerError):
-            return first, f"; re-planning failed ({type(result).__name__}): the first plan"
-        shift = float(np.linalg.norm(self.psm.fk(result.q)[:3, 3] - self.psm.fk(first.q)[:3, 3]))
-        if shift > c.replan_max_shift_m:
-            return first, (f"; re-plan {shift * 1e3:.1f} mm from the first (> {c.replan_max_shift_m * 1e3:g} mm): "
-                           "the first plan")
-        try:
-            self._check_approach_from_here(result)
-        except PathOutsideLimits as exc:
-            return first, f"; re-plan path refused ({exc}): the first plan"
-        self._plan, self._plan_needle = result, self._planning_needle
-        return result, f"; re-planned ({shift * 1e3:.2f} mm from the first)"
-
-    def _at_grasp(self, t: float) -> None:
-        """At the grasp pose: close, or with `correct_at_grasp` first correct it (`_grasp_correction`)."""
-        if self._legs:  # a correction's retreat and new approach: the next leg, checked when it was planned
-            self._start_trajectory(t, self._legs.pop(0), self.cfg.jaw_open_rad, "grasp correction")
-            return
-        step, why = self._grasp_correction(t)
-        if step is None:
-            return  # settling, or waiting for an estimate captured here: hold
-        if step is not False:
-            self._traj, self._traj_t0 = step, t
-            self._grasp_corrections += 1
-            self._go(t, TaskState.GRASP, why)
-        elif self._start_trajectory(t, self._q, self.cfg.jaw_closed_rad, "close"):
-            self._go(t, TaskState.CLOSE, "at grasp pose" + why)
-
-    def _grasp_correction(self, t: float) -> tuple[JointTrajectory | bool | None, str]:
-        """The last centimetre: a checked path to the corrected grasp; False: close here (the reason after it);
-        None: not ready (settling, or no estimate captured here yet)."""
-        c = self.cfg
-        if not c.correct_at_grasp:
-            return False, ""
-        done = f" ({self._grasp_corrections} correction{'s' * (self._grasp_corrections != 1)})"
-        if self._grasp_corrections >= c.grasp_corrections_max:
-            return False, done
-        arrived = self._traj_t0 + _require(self._traj, "a trajectory").duration
-        if t - arrived < c.grasp_settle_s:
-            return None, ""
-        est = self._measured_since(arrived)
-        if est is None:
-            return (False, "; no estimate captured at the grasp pose within 1 s: not corrected") if (
-                t - arrived >= c.grasp_settle_s + 1.0) else (None, "")
-        plan = _require(self._plan, "a grasp plan")
-        try:
-            fix = correct_grasp(self.psm, _require(self._plan_needle, "the plan's needle pose"), np.asarray(plan.q),
-                                self._T_rc_needle(est), self._q)
-        except Unreachable as exc:
-            return False, f"; the corrected grasp is unreachable ({exc}): not corrected"
-        if fix.shift_m > c.grasp_correction_limit_m:
-            return False, (f"; correction of {fix.shift_m * 1e3:.1f} mm > {c.grasp_correction_limit_m * 1e3:g} mm "
-                           "not trusted")
-        if fix.shift_m < c.grasp_correction_min_m:
-            return False, done + f"; the next step {fix.shift_m * 1e3:.2f} mm"
-        legs, how = [fix.q], ""
-        if fix.shift_m > c.grasp_correction_max_m:  # not sideways between open jaws round the wire: back out first
-            try:
-                q_pre_plan = np.asarray(plan.q_pregrasp)
-                q_pre = correct_grasp(self.psm, _require(self._plan_needle, "the plan's needle pose"), q_pre_plan,
-                                      self._T_rc_needle(est), q_pre_plan).q
-            except Unreachable as exc:
-                return False, f"; the corrected pre-grasp is unreachable ({exc}): not corrected"
-            legs, how = [np.asarray(plan.q_pregrasp), q_pre, fix.q], "; back to the pre-grasp, approached again"
-        try:
-            path = self.paths.plan(self._setpoint7(), np.append(legs[0], c.jaw_open_rad), "grasp correction")
-            rest = np.zeros(7)
-            for a, b in itertools.pairwise(legs):
-                self.paths.plan(JointState(np.append(a, c.jaw_open_rad), rest, rest), np.append(b, c.jaw_open_rad),
-                                "grasp correction")
-            self._check_approach_from_here_q(fix.q)
-        except PathOutsideLimits as exc:
-            return False, f"; correction path refused ({exc}): not corrected"
-        self._legs = legs[1:]
-        return path, (f"corrected on the relative pose seen here: {fix.shift_m * 1e3:.2f} mm, "
-                      f"{math.degrees(fix.angle_rad):.2f} deg{how}")
-
-    def _check_approach_from_here(self, plan: GraspPlanLike) -> None:
-        """The re-planned grasp's close path, from rest at its grasp pose (the grasp path itself is checked
-        when it starts)."""
-        self._check_approach_from_here_q(np.asarray(plan.q))
-
-    def _check_approach_from_here_q(self, q_grasp: NDArray[np.float64]) -> None:
-        rest, q = np.zeros(7), np.append(q_grasp, self.cfg.jaw_open_rad)
-        self.paths.plan(JointState(q, rest, rest), np.append(q_grasp, self.cfg.jaw_closed_rad), "close")
 
     def _begin_lift(self, t: float, est: NeedleEstimate | None) -> None:
         if est is None:
