@@ -16,6 +16,7 @@ from planner.kinematics import PSM
 from servo import make_controller
 from servo.config import ServoConfig
 from servo.task import PickupTask, TaskConfig, TaskState
+from servo.types import ServoTarget
 
 DT = 0.001
 CENTRE_RC = np.array([-0.01, 0.005, -0.14])  # needle centre in /rc [m]
@@ -88,6 +89,19 @@ def grasped_script(psm: PSM):
         return estimate(t, CENTRE_RC)
 
     return script
+
+
+def record_targets(task: PickupTask) -> list[ServoTarget]:
+    """The goals the task hands its controller from now on (appended to the returned list)."""
+    seen: list[ServoTarget] = []
+    step = task.controller.step
+
+    def recording(target: ServoTarget):
+        seen.append(target)
+        return step(target)
+
+    task.controller.step = recording  # type: ignore[method-assign]
+    return seen
 
 
 def states(task: PickupTask) -> list[str]:
@@ -403,14 +417,7 @@ def test_predict_target_hands_the_mpc_the_needles_constant_velocity_prediction(p
     v_ee, w_ee = np.array([0.004, -0.003, 0.002]), np.array([0.0, 0.0, 0.5])
     point = (0.002, 0.0, 0.0)
     task = make_task(psm, predict_target=predict, follow_point_needle=point)
-    seen = []
-    step = task.controller.step
-
-    def recording(target):
-        seen.append(target)
-        return step(target)
-
-    task.controller.step = recording  # type: ignore[method-assign]
+    seen = record_targets(task)
 
     def script(t: float, task: PickupTask) -> NeedleEstimate:
         e = estimate(t, CENTRE_RC + v_ee * t, still=False)
@@ -430,14 +437,7 @@ def test_follow_maps_the_estimate_through_a_changed_camera_calibration(psm: PSM)
     """`set_camera_calibration` (tool feedback's corrected T_rc_ee): FOLLOW's goal is the needle seen in /ee
     mapped through the new calibration, the follow offset still along /ws z."""
     task = make_task(psm)
-    seen = []
-    step = task.controller.step
-
-    def recording(target):
-        seen.append(target)
-        return step(target)
-
-    task.controller.step = recording  # type: ignore[method-assign]
+    seen = record_targets(task)
     T_rc_ee = transform(np.eye(3), [0.002, -0.001, 0.0015])  # the correction moved the camera 2.7 mm in /rc
     task.start(0.0, psm.q_home)
     task.set_camera_calibration(T_rc_ee)
