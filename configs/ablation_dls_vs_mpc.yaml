@@ -1,4 +1,4 @@
-# The DLS-vs-MPC ablation: every trial runs once with each controller, on the same seed, needle start pose,
+# The DLS-vs-MPC ablation, the paper's still-needle protocol (issue 16's first scenario): every trial runs once with each controller, on the same seed, needle start pose,
 # assistant motion and camera faults (everything random is drawn from (seed, trial), never from the
 # controller). Reports, per controller: success, tracking RMS, settle time, limit violations and clamps,
 # peak joint speed and jerk, solve-time percentiles and time to grasp (summary.json `controllers`).
@@ -25,6 +25,8 @@ assistant:                     # as in approach_grasp_40.yaml
   wander_max_frequency_hz: 0.5
 servo:
   control_rate_hz: 500.0
+  mpc:
+    jerk_limit_scale: 1.0      # issue 16: the MPC's setpoints jerk-bounded at the PSM's max_jerk (servo.jerk)
 task:
   still_hold_s: 0.5
   follow_timeout_s: 15.0

@@ -25,6 +25,8 @@ assistant:
   wander_max_frequency_hz: 0.5
 servo:
   control_rate_hz: 500.0       # the simulator's control rate
+  mpc:
+    jerk_limit_scale: null     # off (the published figures); 1.0 bounds the setpoints' jerk (issue 16, servo.jerk)
 task:
   still_hold_s: 0.5
   follow_timeout_s: 15.0

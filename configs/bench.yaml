@@ -19,6 +19,11 @@ targets:
     median_max: 0.5
     p99_max: 2.0
     source: "issue 5 / issue 8: MPC N=10 median <= 0.5 ms, p99 <= 2 ms, so the servo runs at 1 kHz"
+  mpc_step_predicted_n10:
+    unit: ms
+    median_max: 0.5
+    p99_max: 2.0
+    source: "issue 16: the MPC step with the predicted reference (a moving, turning goal) and the jerk limiter, N=10: median <= 0.5 ms, p99 <= 2 ms"
   grasp_plan:
     unit: ms
     median_max: 20.0

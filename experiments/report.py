@@ -247,6 +247,76 @@ def _shortcuts(summary: dict[str, Any]) -> list[str]:
 # ------------------------------------------------------------------------------------------ servo (ablation)
 
 
+def _pair(block: dict[str, Any], key: str, a: str, b: str) -> str:
+    """'a / b' of the servo block's `key` (e.g. its median and max)."""
+    return f"{fmt_num(lookup(block, 'servo', key, a))} / {fmt_num(lookup(block, 'servo', key, b))}"
+
+
+def _servo_count(block: dict[str, Any], key: str, old_key: str | None = None) -> str:
+    v = lookup(block, "servo", key)
+    return fmt_num(v if v is not None or old_key is None else lookup(block, "servo", old_key))
+
+
+# The ablation's per-controller table (issue 16): (label, cell(block), what it is).
+_ABLATION_ROWS: tuple[tuple[str, Callable[[dict[str, Any]], str], str], ...] = (
+    ("success (n of N)", lambda b: fmt_count(b.get("n_success"), b.get("n_trials")),
+     "held at the desired place through the lift (docs/scoring.md)"),
+    ("suture-ready (n of N)", lambda b: fmt_count(b.get("n_suture_ready"), b.get("n_trials")),
+     "every suture-ready check held (docs/scoring.md#suture-ready)"),
+    ("time to grasp after presentation, median / max [s]",
+     lambda b: _pair(b, "time_to_grasp_after_present_s", "median", "max"),
+     "from the end of the assistant's presentation to CLOSE entered, trials that closed"),
+    ("tracking RMS, median / max [mm]", lambda b: _pair(b, "tracking_rms_mm", "median", "max"),
+     "per trial: RMS of |FK(setpoint) - target| over the controller's FOLLOW steps"),
+    ("constraint activity, mean / max [-]", lambda b: _pair(b, "constraint_activity", "mean", "max"),
+     "per trial: share of controller steps with an active QP row or a safety-filter event"),
+    ("QP rows active, mean / max [-]", lambda b: _pair(b, "qp_active_share", "mean", "max"),
+     "per trial: share of controller steps with an MPC inequality row active (0 for DLS)"),
+    ("filter interventions, total [steps]", lambda b: _servo_count(b, "filter_interventions", "clamps"),
+     "controller steps whose command the safety filter changed, over all trials"),
+    ("peak / p99 jerk, stream, max / median [x max_jerk]",
+     lambda b: f"{fmt_num(lookup(b, 'servo', 'peak_joint_jerk_frac', 'max'))} / "
+               f"{fmt_num(lookup(b, 'servo', 'p99_joint_jerk_frac', 'median'))}",
+     "every streamed setpoint (controller, Ruckig paths, brake); the worst trial's peak / the median p99"),
+    ("peak / p99 jerk, servo only, max / median [x max_jerk]",
+     lambda b: f"{fmt_num(lookup(b, 'servo', 'servo_peak_joint_jerk_frac', 'max'))} / "
+               f"{fmt_num(lookup(b, 'servo', 'servo_p99_joint_jerk_frac', 'median'))}",
+     "third differences of 4 consecutive controller steps only"),
+    ("peak jerk, filter's own / law's own, max [x max_jerk]",
+     lambda b: f"{fmt_num(lookup(b, 'servo', 'filter_peak_joint_jerk_frac', 'max'))} / "
+               f"{fmt_num(lookup(b, 'servo', 'law_peak_joint_jerk_frac', 'max'))}",
+     "controller-step windows with a filter event / without one"),
+    ("peak jerk, OSQP-solved steps only, max [x max_jerk]",
+     lambda b: fmt_num(lookup(b, "servo", "solved_peak_joint_jerk_frac", "max")),
+     "windows of 4 OSQP-solved MPC steps without a filter event: what the MPC's jerk rows allow (n/a: DLS)"),
+    ("filter events by kind, total [steps]",
+     lambda b: cell(", ".join(f"{k} {v}" for k, v in (lookup(b, "servo", "filter_event_steps") or {}).items())
+                    or NA),
+     "controller steps with each kind of safety-filter event (scale:rcm_cone / scale:workspace: the cone / box)"),
+    ("peak jerk, brake, max [x max_jerk]", lambda b: fmt_num(lookup(b, "servo", "brake_peak_joint_jerk_frac", "max")),
+     "windows of consecutive controller or brake outputs with a brake step"),
+    ("solve time, median / p99 [ms]", lambda b: _pair(b, "solve_time_ms", "median", "p99"),
+     "median of the per-trial medians / max of the per-trial p99s (wall time of the law, this machine)"),
+    ("OSQP solved share, mean / min [-]", lambda b: _pair(b, "osqp_solved_share", "mean", "min"),
+     "per trial: steps OSQP solved over the MPC's steps (n/a: DLS)"),
+    ("fallbacks, total / trials with one", lambda b: f"{_servo_count(b, 'fallbacks')} / "
+                                                     f"{_servo_count(b, 'trials_with_fallback')}",
+     "MPC steps that fell back to DLS (each one's time and OSQP status: trials.jsonl servo.fallback_log)"),
+    ("limit violations, total", lambda b: _servo_count(b, "limit_violations"),
+     "streamed setpoints outside a joint limit, the RCM insertion rule or the velocity limit (must be 0)"),
+)
+
+
+def _ablation_table(blocks: dict[str, dict[str, Any]]) -> list[str]:
+    """One column per controller: the issue-16 figures that separate the laws."""
+    names = list(blocks)
+    lines = ["## DLS vs MPC", "", "| figure | " + " | ".join(names) + " | what each number is |",
+             "|---|" + "---|" * len(names) + "---|"]
+    for label, ours, note in _ABLATION_ROWS:
+        lines.append(f"| {label} | " + " | ".join(ours(blocks[n]) for n in names) + f" | {cell(note)} |")
+    return [*lines, "", "Jerk as a share of each joint's max_jerk (configs/psm_lnd400006.yaml), the largest joint.", ""]
+
+
 def _servo_section(run_dir: Path, blocks: dict[str, dict[str, Any]],
                    groups: dict[str, list[dict[str, Any]]]) -> list[str]:
     names = list(blocks)
@@ -255,14 +325,17 @@ def _servo_section(run_dir: Path, blocks: dict[str, dict[str, Any]],
     # Keys whose value is None (e.g. a settle time never reached) still get a row, written n/a.
     keys = _ordered_keys([*(flatten_numbers(blocks[n].get("servo") or {}, keep_none=True) for n in names),
                           *(m for ms in trial_metrics.values() for m in ms)])
-    lines = ["## Servo metrics, side by side", "",
+    lines = [*_ablation_table(blocks), "## Servo metrics, side by side", "",
              "| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for k in keys:
         lines.append(f"| {cell(k)} | " + " | ".join(fmt_num(summary_metrics[n].get(k)) for n in names) + " |")
     lines += ["", "Values from each controller's `servo` block of the summary. The plot shows the per-trial "
               "values (box, points) where the records hold them, else the summary value (bar).", ""]
     if any(summary_metrics[n] or any(trial_metrics[n]) for n in names):
-        plot_servo(keys, names, summary_metrics, trial_metrics).savefig(run_dir / FIG_SERVO, dpi=DPI)
+        # Per-trial metrics where the records hold them (one panel each), else the summary's numbers.
+        per_trial = {k for ms in trial_metrics.values() for m in ms for k in m}
+        plot_keys = [k for k in keys if k in per_trial] or keys
+        plot_servo(plot_keys, names, summary_metrics, trial_metrics).savefig(run_dir / FIG_SERVO, dpi=DPI)
         lines += [f"![servo metrics per controller]({FIG_SERVO})", ""]
     return lines
 

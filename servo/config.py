@@ -93,6 +93,11 @@ class MPCConfig:
     # the MPC's commands inside the limits; polishing cost ~0.1 ms a step (a second factorisation), the
     # largest single item once warm-started ADMM needed ~5 iterations, for no fewer fallbacks.
     polishing: Bool = False
+    # Jerk-bounded setpoints (issue 16, servo.jerk): None = off (today's commands, bit for bit); s > 0 passes
+    # every proposal (the solve's, the fallback's, the hold's) through a rate limiter that keeps the joint
+    # jerk within s x the PSM's max_jerk (configs/psm_lnd400006.yaml: max_acceleration / 0.1 s).
+    # 0.1 .. 100: below a tenth of the chosen limit no move settles within seconds; above 100x it does nothing.
+    jerk_limit_scale: Float | None = Field(None, ge=0.1, le=100.0)
 
 
 @config_dataclass

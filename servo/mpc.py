@@ -20,6 +20,7 @@ from planner.kinematics import PSM
 from servo.config import MPCConfig, ServoConfig
 from servo.controller import Controller, Proposal
 from servo.dls import DLSLaw
+from servo.jerk import JerkLimiter
 from servo.qp import OSQP_INFTY, InPlaceQP, osqp_settings
 from servo.safety import SafetyFilter
 from servo.types import CommandSource, ServoTarget
@@ -28,6 +29,10 @@ from servo.types import CommandSource, ServoTarget
 # 1e-5, a tenth of the default cone and workspace margins (1e-4), so an inexact solve stays inside.
 _CONE_SCALE = 0.01
 _WORKSPACE_SCALE_M = 0.01
+# A row within this many eps_abs of a bound (in the rows' scaled units) counts as active
+# (ServoCommand.active_rows): a 'solved' ADMM iterate meets its bounds to eps_abs, so 10 eps_abs separates
+# rows held at a bound from free ones without counting the solver's slack.
+ACTIVE_TOL_EPS = 10.0
 # Share of the acceleration limit the plan's steps after the first may use (see MPCProblem.__init__).
 _PLAN_ACCEL_SHARE = 0.9
 
@@ -214,6 +219,16 @@ class MPCProblem:
         # velocity, acceleration and (relaxed) terminal rows; its velocity at step k has magnitude
         # max(|u_prev| - (a-band_0 + .. + a-band_k), 0), and its displacements follow the trapezoid rows.
         self._brake_drop = np.cumsum(h * a_share)[:, None] * psm.max_acceleration[None, :]  # (N, n)
+        # Jerk-bounded setpoints (servo.jerk): the plan's acceleration over step k >= 1 stays within what the
+        # jerk limit can reach from the setpoint's acceleration by the end of that step, a_prev +- j t_k,
+        # inside the acceleration bands. Bounds of the acceleration rows only (no new rows: a jerk row at
+        # the first step is ~1e-5 of the velocity range wide, below OSQP's tolerance). The limiter after
+        # the solve keeps the exact bound; this keeps the plan close to what the limiter will let through,
+        # so the MPC does not plan a braking it cannot have.
+        self._h = h
+        self._a_band = (h * a_share)[:, None] * psm.max_acceleration[None, :] / h[:, None]  # (N, n) [rad/s^2]
+        self._j_reach = None if cfg.jerk_limit_scale is None else (
+            np.cumsum(h)[:, None] * (cfg.jerk_limit_scale * psm.max_jerk)[None, :])  # (N, n) [rad/s^2]
         self._lower, self._upper = safety.lower, safety.upper
         # Constraint tightening: the linearised cone and workspace rows sit inside the hard limits, so the
         # plan's linearisation and move-blocking errors never reach them (the filter would then cut it).
@@ -238,16 +253,28 @@ class MPCProblem:
         self._r_q = (1.0 / (v_max * T))[None, :]  # (1, n) joint-position rows
         self._theta_A = np.zeros(self._A_map.K.shape[1])
         self._theta_g = np.zeros(2 * n)
-        # A moving goal adds -2 h_k w_p Jp^T v_goal / s to step k's gradient (the v_goal part of v*_k).
+        # A moving goal adds -2 h_k w_p Jp^T v_goal / s to step k's gradient (the v_goal part of v*_k), a
+        # turning one -2 h_k w_R Jw^T w_goal / s (the w_goal part of w*_k).
         self._goal_velocity_weights = -2.0 * h / s
+        # The rows counted by `ServoCommand.active_rows`: the limits of the arm's space (velocity box but its
+        # terminal-rest step, joints, cone, workspace). Not the dynamics equalities nor terminal rest, and
+        # not the acceleration rows: they bind in every transient, and with jerk bands the first step's
+        # always, so they would say nothing about where the arm is.
+        limit_rows = np.zeros(self.n_rows, dtype=bool)
+        limit_rows[nN:2 * nN - n] = True
+        limit_rows[3 * nN:] = True
+        self.limit_rows = limit_rows
+        self.active_tol = ACTIVE_TOL_EPS * cfg.eps_abs
 
     def csc(self, sparsity: ca.Sparsity, nz: NDArray[np.float64]) -> sp.csc_matrix:
         """A scipy CSC matrix with CasADi's (column-compressed) sparsity pattern and these nonzeros."""
         return sp.csc_matrix((nz, np.array(sparsity.row()), np.array(sparsity.colind())), shape=sparsity.shape)
 
     def evaluate(self, q0: NDArray[np.float64], u_prev: NDArray[np.float64], target: ServoTarget,
-                 R0: NDArray[np.float64] | None) -> tuple[NDArray[np.float64], ...]:
-        """Nonzeros of P and A, the gradient g and the bounds l, u for this setpoint and target.
+                 R0: NDArray[np.float64] | None, a_prev: NDArray[np.float64] | None = None
+                 ) -> tuple[NDArray[np.float64], ...]:
+        """Nonzeros of P and A, the gradient g and the bounds l, u for this setpoint and target; `a_prev`, the
+        setpoint's acceleration, narrows the acceleration bands when `jerk_limit_scale` is set.
 
         The bound arrays are views of buffers reused by the next call (OSQP copies them on update).
         """
@@ -260,6 +287,7 @@ class MPCProblem:
         Jp = J[:3]
         shaft_cos = out[3 + 6 * n]
         grad = out[4 + 6 * n:]
+        Jw = None
         if target.R_rc is None or R0 is None:
             M = self.w_position * (Jp.T @ Jp)
             lin = self.w_position * (Jp.T @ (p0 - target.p_rc))
@@ -278,19 +306,25 @@ class MPCProblem:
         g = self._g_map(self._theta_g)
         if target.v_rc is not None:  # a still goal leaves the gradient exactly as it was
             g[n * N:] += np.kron(self._goal_velocity_weights, self.w_position * (Jp.T @ target.v_rc))
+        if target.w_rc is not None and Jw is not None:  # only a goal with a rotation turns
+            g[n * N:] += np.kron(self._goal_velocity_weights, self.w_orientation * (Jw.T @ target.w_rc))
 
         # Displacements of the braking plan (N, n): the position rows are relaxed to contain it, so the QP
         # is feasible by construction. The relaxation is zero unless the setpoint is already at a
         # (linearised) boundary moving outward, where it was infeasible (~7 % of the bench's steps, each
         # a max_iter solve and a fallback); the safety filter keeps the hard limits in every case.
-        speed = np.maximum(np.abs(u_prev) - self._brake_drop, 0.0)
-        dq_b = np.cumsum(self._trapezoid @ np.copysign(speed, u_prev), axis=0)
         r_v = self._r_vel
+        if self._j_reach is None or a_prev is None:
+            speed = np.maximum(np.abs(u_prev) - self._brake_drop, 0.0)
+            if self._terminal_rest:
+                self._hi_v[-n:] = np.minimum(np.maximum(np.abs(u_prev) - self._brake_reach, 0.0), self._v_max) * r_v
+            self._lo_a[:n] = (u_prev - self._a_first) * r_v
+            self._hi_a[:n] = (u_prev + self._a_first) * r_v
+        else:
+            speed = self._jerk_bands(u_prev, a_prev)
         if self._terminal_rest:
-            self._hi_v[-n:] = np.minimum(np.maximum(np.abs(u_prev) - self._brake_reach, 0.0), self._v_max) * r_v
             self._lo_v[-n:] = -self._hi_v[-n:]
-        self._lo_a[:n] = (u_prev - self._a_first) * r_v
-        self._hi_a[:n] = (u_prev + self._a_first) * r_v
+        dq_b = np.cumsum(self._trapezoid @ np.copysign(speed, u_prev), axis=0)
         np.multiply(np.minimum(self._lower - q0, dq_b), self._r_q, out=self._lo_q.reshape(N, n))
         np.multiply(np.maximum(self._upper - q0, dq_b), self._r_q, out=self._hi_q.reshape(N, n))
         np.minimum(self._cos_cone - shaft_cos, dq_b @ grad, out=self._lo_c)
@@ -303,14 +337,40 @@ class MPCProblem:
         hi_w *= 1.0 / _WORKSPACE_SCALE_M
         return P_nz, g, A_nz, self._lo, self._hi
 
+    def _jerk_bands(self, u_prev: NDArray[np.float64], a_prev: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Write the jerk-reachable acceleration bands (and the terminal-rest bound they allow); return the
+        braking plan's speeds (N, n) within them (the position rows are relaxed to contain that plan)."""
+        n, h = self.n, self._h
+        reach = self._j_reach
+        lo = np.maximum(-self._a_band, a_prev[None, :] - reach)
+        hi = np.minimum(self._a_band, a_prev[None, :] + reach)
+        lo = np.minimum(lo, hi)  # a_prev beyond a later step's share: that step may only come back toward it
+        r_v = self._r_vel
+        self._lo_a[:] = (lo * h[:, None] * r_v).ravel()
+        self._hi_a[:] = (hi * h[:, None] * r_v).ravel()
+        self._lo_a[:n] += u_prev * r_v  # step 0's row is u_0 itself (u_{-1} = u_prev)
+        self._hi_a[:n] += u_prev * r_v
+        # Braking: the acceleration most against the motion in each step's band.
+        toward_rest = np.where(u_prev >= 0.0, lo, -hi)  # (N, n), as a signed rate of |u|
+        speed_free = np.abs(u_prev)[None, :] + np.cumsum(toward_rest * h[:, None], axis=0)
+        if self._terminal_rest:  # as without jerk: a band of a h_0 / 2 left open for ADMM
+            end = speed_free[-1] + 0.5 * h[0] * self._a_band[0]
+            self._hi_v[-n:] = np.minimum(np.maximum(end, 0.0), self._v_max) * r_v
+        return np.maximum(speed_free, 0.0)
+
     def qp(self, q0: NDArray[np.float64], u_prev: NDArray[np.float64], target: ServoTarget,
-           R0: NDArray[np.float64] | None) -> QPData:
-        P_nz, g, A_nz, lo, hi = self.evaluate(q0, u_prev, target, R0)
+           R0: NDArray[np.float64] | None, a_prev: NDArray[np.float64] | None = None) -> QPData:
+        P_nz, g, A_nz, lo, hi = self.evaluate(q0, u_prev, target, R0, a_prev)
         return QPData(self.csc(self.P_sparsity, P_nz), g, self.csc(self.A_sparsity, A_nz), lo.copy(), hi.copy())
 
     def first_velocity(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """u_0 from a solution vector."""
         return x[self.n * self.N: self.n * self.N + self.n]
+
+    def second_velocity(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """u_1 (u_0 if the horizon has one step) from a solution vector."""
+        k = min(1, self.N - 1)
+        return x[self.n * (self.N + k): self.n * (self.N + k + 1)]
 
 
 class MPCController(Controller):
@@ -323,6 +383,11 @@ class MPCController(Controller):
         self.fallback = DLSLaw(psm, config.dls, self.safety.v_max)
         self._qp = InPlaceQP(osqp_settings(cfg))
         self._cold = True
+        # A, with the sparsity OSQP was set up on; its nonzeros are replaced each step (active rows).
+        self._A = self.problem.csc(self.problem.A_sparsity, np.zeros(self.problem.A_sparsity.nnz()))
+        # Jerk-bounded setpoints (servo.jerk): every proposal, the fallback's and the hold's too.
+        self.jerk = None if cfg.jerk_limit_scale is None else JerkLimiter(
+            psm.max_acceleration, cfg.jerk_limit_scale * psm.max_jerk, self.dt)
 
     def _on_reset(self) -> None:
         self._cold = True
@@ -332,7 +397,7 @@ class MPCController(Controller):
         return None if target.R_rc is None else self.safety.tip_pose_rotation(q)
 
     def _propose(self, q: NDArray[np.float64], qd: NDArray[np.float64], target: ServoTarget) -> Proposal:
-        P_nz, g, A_nz, lo, hi = self.problem.evaluate(q, qd, target, self._rotation(q, target))
+        P_nz, g, A_nz, lo, hi = self.problem.evaluate(q, qd, target, self._rotation(q, target), self._qdd)
         if self._qp.is_setup:  # in place: the sparsity never changes (bounds within +-OSQP_INFTY, see MPCProblem)
             self._qp.update(P_nz, g, A_nz, lo, hi)
         else:
@@ -344,5 +409,32 @@ class MPCController(Controller):
         if sol.solved:
             u0 = self.problem.first_velocity(sol.x)
             if np.isfinite(u0).all():
-                return Proposal(u0.copy(), CommandSource.MPC, sol.status, sol.iterations)
-        return Proposal(self.fallback.velocity(q, target), CommandSource.DLS_FALLBACK, sol.status, sol.iterations)
+                # With jerk bands the first step's band (j dt^2) is below OSQP's tolerance, so u_0 is only
+                # known to it; the plan's intent is its velocity at the end of the next step, reachable from
+                # the present acceleration within the jerk limit, and the limiter heads there.
+                intent = u0 if self.jerk is None else self.problem.second_velocity(sol.x)
+                return Proposal(self._smooth(intent.copy()), CommandSource.MPC, sol.status, sol.iterations,
+                                self._active_rows(sol.x, A_nz, lo, hi))
+        qd_fallback = self._smooth(self.fallback.velocity(q, target))
+        return Proposal(qd_fallback, CommandSource.DLS_FALLBACK, sol.status, sol.iterations)
+
+    def _smooth(self, qd: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The proposal through the jerk limiter, when one is configured (a non-finite one is left to the
+        safety filter, which brakes)."""
+        if self.jerk is None or not np.isfinite(qd).all():
+            return qd
+        return self.jerk.next_velocity(self._qd, self._qdd, qd)
+
+    def _active_rows(self, x: NDArray[np.float64], A_nz: NDArray[np.float64], lo: NDArray[np.float64],
+                     hi: NDArray[np.float64]) -> int:
+        """Limit rows (`MPCProblem.limit_rows`) within `MPCProblem.active_tol` of a bound at the solution."""
+        self._A.data[:] = A_nz
+        Ax = self._A @ x
+        tol = self.problem.active_tol
+        active = self.problem.limit_rows & ((Ax - lo <= tol) | (hi - Ax <= tol))
+        return int(np.count_nonzero(active))
+
+    def _brake_velocity(self) -> NDArray[np.float64]:
+        """The hold: rest, through the jerk limiter when one is configured (a ramped deceleration, no a / dt
+        spike); without, rest, which the filter brakes to at the acceleration limits."""
+        return self._smooth(super()._brake_velocity())

@@ -25,6 +25,10 @@ HOME -> FOLLOW -> PLAN -> PREGRASP -> GRASP -> CLOSE -> VERIFY -> RETURN -> DONE
   to the control tick (`NeedleEstimate.predicted_to`), and "older than" means older than the stream's
   measured latency by more than `freshness_margin_frames` frame periods (`servo.freshness`), never more
   than `max_prediction_s`. VERIFY still compares measured estimates at their capture times.
+- With `grasp_moving` (issue 16, `servo.task_moving`, docs/moving-grasp.md) the needle need never be still:
+  PLAN follows from tracking alone and keeps servoing while it plans; PREGRASP, GRASP and CLOSE servo in
+  closed loop on the moving, predicted grasp pose; the jaws close when the tool is within tolerance of it
+  now and, predicted, at the end of the closing time. VERIFY and RETURN are as above.
 Every state has a timeout; every transition is logged with its time and reason.
 
 The task sees the world only as numbers: the measured joints it is given and the estimates. The caller
@@ -52,6 +56,7 @@ from servo.freshness import StreamLatency
 from servo.grasp_check import needle_rise_ws
 from servo.pbvs import pbvs_error, point_velocity_ee
 from servo.task_corrections import EndOfMoveCorrections
+from servo.task_moving import MovingGrasp
 from servo.task_types import (
     TERMINAL,
     GraspPlanLike,
@@ -64,7 +69,7 @@ from servo.task_types import (
 from servo.types import ServoTarget
 
 
-class PickupTask(EndOfMoveCorrections):
+class PickupTask(EndOfMoveCorrections, MovingGrasp):
     """The paper's protocol as a state machine (module docstring), stepped once per control tick.
 
     `marker_points_needle` (3, 3) [m], the marker centres in the needle frame in `MarkerId` order (the
@@ -122,6 +127,9 @@ class PickupTask(EndOfMoveCorrections):
         self._last_measured: NeedleEstimate | None = None  # newest valid estimate with status TRACKING
         self._q_lift: NDArray[np.float64] | None = None
         self.latency = StreamLatency(self.cfg.latency_window_frames)  # measured when `latency_aware`
+        self._qdd = np.zeros(psm.n_joints)  # the setpoint's acceleration: a moving grasp's lift starts from it
+        self._close_profile: JointTrajectory | None = None  # the jaw's checked close (grasp_moving)
+        self._moving_init()
 
     def set_camera_calibration(self, T_rc_ee: ArrayLike) -> None:
         """The camera's calibration in /rc changed (tool feedback's correction, docs/tool-feedback.md): every
@@ -138,6 +146,10 @@ class PickupTask(EndOfMoveCorrections):
         self._t_state = t
 
     def _setpoint7(self) -> JointState:
+        # The paper's protocol starts every path from rest (the arm holds first); a moving grasp's lift starts
+        # from the servo's motion, with its acceleration, so the stream's jerk stays bounded.
+        if self.cfg.grasp_moving:
+            return self._setpoint_state(self._qdd)
         return JointState(np.append(self._q, self._jaw), np.append(self._qd, 0.0), np.zeros(7))
 
     def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float, what: str,
@@ -151,11 +163,12 @@ class PickupTask(EndOfMoveCorrections):
         self._traj_t0 = t
         return True
 
-    def _check_approach(self, plan: GraspPlanLike) -> None:
-        """The grasp and close paths, from rest at the pre-grasp: checked at PLAN, before the arm moves."""
+    def _check_approach(self, plan: GraspPlanLike) -> JointTrajectory:
+        """The grasp and close paths, from rest at the pre-grasp: checked at PLAN, before the arm moves; the
+        close path (the jaw's profile, the arm still) is returned."""
         rest, q = np.zeros(7), np.append(plan.q, self.cfg.jaw_open_rad)
         self.paths.plan(JointState(np.append(plan.q_pregrasp, self.cfg.jaw_open_rad), rest, rest), q, "grasp")
-        self.paths.plan(JointState(q, rest, rest), np.append(plan.q, self.cfg.jaw_closed_rad), "close")
+        return self.paths.plan(JointState(q, rest, rest), np.append(plan.q, self.cfg.jaw_closed_rad), "close")
 
     def _elapsed_beyond(self, t: float, extra_s: float) -> bool:
         return t - self._traj_t0 >= require(self._traj, "a trajectory").duration + extra_s
@@ -166,6 +179,7 @@ class PickupTask(EndOfMoveCorrections):
         local = min(t - self._traj_t0, traj.duration)
         s = traj.at_time(max(local, 0.0))
         self._q, self._qd, self._jaw = s.q[:6].copy(), s.qd[:6].copy(), float(s.q[6])
+        self._qdd = s.qdd[:6].copy()
         return local >= traj.duration
 
     def _valid(self, t: float, est: NeedleEstimate | None) -> bool:
@@ -188,6 +202,7 @@ class PickupTask(EndOfMoveCorrections):
 
     def _servo(self, target: ServoTarget) -> None:
         cmd = self.controller.step(target)
+        self._qdd = (cmd.qd - self._qd) / self.dt
         self._q, self._qd = cmd.q, cmd.qd
 
     def _follow_target(self, target_rc: NDArray[np.float64], est: NeedleEstimate | None) -> ServoTarget:
@@ -199,10 +214,23 @@ class PickupTask(EndOfMoveCorrections):
         v_ee = point_velocity_ee(est, self.cfg.follow_point_needle)
         return target if v_ee is None else target.moving(self.T_rc_ee[:3, :3] @ v_ee)
 
+    def _follow(self, est: NeedleEstimate) -> None:
+        """One servo step to the paper's following goal (the offset above the needle)."""
+        T_ee_needle = require(est.T_ee_needle, "a needle pose")
+        p_ee = T_ee_needle[:3, :3] @ np.array(self.cfg.follow_point_needle) + T_ee_needle[:3, 3]
+        err = pbvs_error(p_ee, self.T_ws_ee, self.T_rc_ws, self.psm.fk(self._q), self.cfg.follow_offset_ws)
+        self._servo(self._follow_target(err.target_rc, est))
+
     def _hold(self) -> None:
-        """Brake to rest at the acceleration limits and stay there (no target is extrapolated)."""
+        """Brake to rest and stay there (no target is extrapolated)."""
         cmd = self.controller.brake()
+        self._qdd = (cmd.qd - self._qd) / self.dt
         self._q, self._qd = cmd.q, cmd.qd
+
+    def _start_close(self, t: float, reason: str) -> None:
+        """A moving grasp: the jaws start the close profile checked at PLAN; the arm keeps tracking."""
+        self._traj, self._traj_t0 = require(self._close_profile, "the close profile"), t
+        self._go(t, TaskState.CLOSE, reason)
 
     # ------------------------------------------------------------------------------------------- API
 
@@ -240,22 +268,30 @@ class PickupTask(EndOfMoveCorrections):
                 self._hold()
                 self._still_since = None
             else:
-                T_ee_needle = require(require(estimate, "an estimate").T_ee_needle, "a needle pose")
-                p_ee = T_ee_needle[:3, :3] @ np.array(self.cfg.follow_point_needle) + T_ee_needle[:3, 3]
-                err = pbvs_error(p_ee, self.T_ws_ee, self.T_rc_ws, self.psm.fk(self._q), self.cfg.follow_offset_ws)
-                self._servo(self._follow_target(err.target_rc, estimate))
+                self._follow(require(estimate, "an estimate"))
                 mode = "servo"
-                if estimate is not None and estimate.still and estimate.status is TrackStatus.TRACKING:
-                    self._still_since = t if self._still_since is None else self._still_since
+                tracking = estimate is not None and estimate.status is TrackStatus.TRACKING
+                if self.cfg.grasp_moving:
+                    if self._moving_ready_to_plan(t, estimate, tracking) and t >= self._replan_after:
+                        self._go(t, TaskState.PLAN, f"needle tracked for {self.cfg.moving_track_s:.2f} s "
+                                                    "(a moving grasp: no wait for stillness)")
+                        self._t_plan = t
                 else:
-                    self._still_since = None
-                if (self._still_since is not None and t - self._still_since >= self.cfg.still_hold_s
-                        and t >= self._replan_after):
-                    self._go(t, TaskState.PLAN, f"needle still for {t - self._still_since:.2f} s")
-                    self._t_plan = t
+                    if tracking and estimate is not None and estimate.still:
+                        self._still_since = t if self._still_since is None else self._still_since
+                    else:
+                        self._still_since = None
+                    if (self._still_since is not None and t - self._still_since >= self.cfg.still_hold_s
+                            and t >= self._replan_after):
+                        self._go(t, TaskState.PLAN, f"needle still for {t - self._still_since:.2f} s")
+                        self._t_plan = t
         elif s is TaskState.PLAN:
             mode = "hold"
-            self._hold()
+            if self.cfg.grasp_moving and valid:
+                mode = "servo"  # a moving needle: keep following while the planner works
+                self._follow(require(estimate, "an estimate"))
+            else:
+                self._hold()
             if not valid:
                 self._planning = None
                 self._go(t, TaskState.FOLLOW, "estimate lost or stale while planning")
@@ -265,11 +301,17 @@ class PickupTask(EndOfMoveCorrections):
                         raise result
                     self._plan, self._plan_needle, self._grasp_corrections = result, self._planning_needle, 0
                     self._legs = []
-                    traj = self.paths.plan(self._setpoint7(), np.append(result.q_pregrasp, self.cfg.jaw_open_rad),
-                                           "pregrasp")
-                    self._check_approach(result)
-                    self._traj, self._traj_t0 = traj, t
-                    self._go(t, TaskState.PREGRASP, "grasp planned")
+                    if self.cfg.grasp_moving:  # closed loop from here: no path to the pre-grasp
+                        self._close_profile = self._check_approach(result)
+                        self._adopt_moving_plan(result)
+                        self._plan_jaw_opening(t)
+                        self._go(t, TaskState.PREGRASP, "grasp planned (moving: servo to the pre-grasp)")
+                    else:
+                        traj = self.paths.plan(self._setpoint7(),
+                                               np.append(result.q_pregrasp, self.cfg.jaw_open_rad), "pregrasp")
+                        self._check_approach(result)
+                        self._traj, self._traj_t0 = traj, t
+                        self._go(t, TaskState.PREGRASP, "grasp planned")
                 except (Unreachable, PathOutsideLimits) as exc:
                     self._replan_after = t + self.cfg.replan_wait_s
                     self._still_since = None
@@ -277,6 +319,15 @@ class PickupTask(EndOfMoveCorrections):
                     self._go(t, TaskState.FOLLOW, f"{kind}: {exc}")
                 except PlannerError as exc:
                     self._go(t, TaskState.FAILED, f"planning error: {exc}")
+        elif s in (TaskState.PREGRASP, TaskState.GRASP) and self.cfg.grasp_moving:
+            closing_s = require(self._close_profile, "the close profile").duration
+            mode = self._moving_approach(t, estimate if valid else None, closing_s)
+        elif s is TaskState.CLOSE and self.cfg.grasp_moving:
+            done, mode = self._moving_close(t, estimate if valid else None)
+            if done:
+                closed_at = self._traj_t0 + require(self._traj, "a trajectory").duration
+                self._before_source = "after closing"
+                self._begin_lift(t, self._measured_since(closed_at))
         elif s in (TaskState.PREGRASP, TaskState.GRASP, TaskState.RETURN):
             mode = "trajectory"
             if self._play(t):
@@ -309,6 +360,8 @@ class PickupTask(EndOfMoveCorrections):
                 self._finish_verify(t, self._measured_since(lifted_at))
         else:
             mode = "idle"
+        if self.cfg.grasp_moving:
+            self._record_tool(t)
         return TaskOutput(t=t, state=self.state, q=self._q.copy(), jaw=self._jaw, mode=mode)
 
     def _plan_result(self, t: float, est: NeedleEstimate) -> GraspPlanLike | PlannerError | None:
@@ -352,7 +405,10 @@ class PickupTask(EndOfMoveCorrections):
             self._go(t, TaskState.FAILED, "no measured estimate after the lift")
             return
         rise = self._rise_ws(self._lift_before, est)
-        miss = float(np.linalg.norm(rise - np.array([0.0, 0.0, self.cfg.lift_m])))
+        if self.cfg.grasp_moving:  # the tool moved with the assistant's hand before the lift: compare with it
+            miss = float(np.linalg.norm(rise - self.tool_rise_ws(self._lift_before.time_of_pose, est.time_of_pose)))
+        else:
+            miss = float(np.linalg.norm(rise - np.array([0.0, 0.0, self.cfg.lift_m])))
         if miss > self.cfg.verify_tolerance_m:
             self._go(t, TaskState.FAILED, f"needle did not follow the lift: off by {miss * 1e3:.1f} mm "
                                           f"(on the {self.verify_measure})")

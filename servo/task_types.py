@@ -98,6 +98,32 @@ class TaskConfig:
     grasp_correction_min_m: Float = Field(0.0002, ge=0.0, le=0.01)
     grasp_correction_max_m: Float = Field(0.003, ge=0.0, le=0.02)
     grasp_correction_limit_m: Float = Field(0.010, ge=0.0, le=0.05)
+    # A grasp on a needle that never holds still (issue 16, servo.task_moving, docs/moving-grasp.md). Off: the
+    # paper's protocol (wait for stillness, Ruckig paths), unchanged. On: PLAN once the estimate has been
+    # TRACKING for `moving_track_s` (0.5 s, the paper's still hold: ~12 frames at 25 Hz, over which the
+    # filter's velocities settle); the pre-grasp and grasp are servoed in closed loop on the moving needle;
+    # the pre-grasp is reached within `moving_arrive_m` / `_rad` (2 mm, 5 deg: a waypoint 15 mm behind the
+    # grasp, where only the approach direction matters); the jaws close when the tool-to-grasp error is
+    # within `moving_close_tolerance_m` (1 mm: the calibrated dVRK's
+    # accuracy, docs/reality-gap.md, so closing adds no more than the still protocol's error) and
+    # `moving_close_tolerance_rad` (5 deg: half the suture-ready 10 deg perpendicularity check, the other
+    # half left to the estimator's orientation error), both on a line fitted to the error over
+    # `moving_fit_window_s` (0.4 s: 10 frames at 25 Hz, twice the time constant of both laws; it averages
+    # the estimate's frame-to-frame jumps, ~0.5 mm and ~1-2 deg, and is short against the hand's 0.2-1 Hz).
+    # The same line at the end of the closing time (~0.8 s ahead) must be within the jaws' capture,
+    # `moving_capture_tolerance_m` (3 mm: the half-opening of the 60 deg jaws at the grasp's 5 mm depth in
+    # them, 5 tan 30 deg = 2.9 mm) and `_rad` (10 deg: the suture-ready perpendicularity check): over 0.8 s
+    # the line's slope carries the estimate's velocity noise (~3-5 mm/s in the first sim trials), which no
+    # 1 mm tolerance survives. replan_at_pregrasp and correct_at_grasp do not apply: the loop is closed.
+    grasp_moving: Bool = False
+    moving_track_s: Float = Field(0.5, ge=0.0, le=60.0)
+    moving_arrive_m: Float = Field(0.002, ge=1e-5, le=0.05)
+    moving_arrive_rad: Float = Field(0.0873, ge=1e-4, le=1.0)
+    moving_close_tolerance_m: Float = Field(0.001, ge=1e-5, le=0.02)
+    moving_close_tolerance_rad: Float = Field(0.0873, ge=1e-4, le=0.5)
+    moving_fit_window_s: Float = Field(0.4, ge=0.01, le=5.0)
+    moving_capture_tolerance_m: Float = Field(0.003, ge=1e-5, le=0.02)
+    moving_capture_tolerance_rad: Float = Field(0.1745, ge=1e-4, le=0.5)
     follow_timeout_s: Float = Field(120.0, ge=0.1, le=3600.0)
     motion_timeout_s: Float = Field(20.0, ge=0.1, le=3600.0)  # each trajectory state
 

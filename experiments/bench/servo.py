@@ -1,5 +1,5 @@
-"""Bench items of the servo: controller steps (MPC N=10/20, DLS), the task's whole control step, and MPC
-against DLS on the same states (the ``comparisons.mpc_vs_dls`` block).
+"""Bench items of the servo: controller steps (MPC N=10/20, DLS; the MPC on a moving, predicted goal), the
+task's whole control step, and MPC against DLS on the same states (the ``comparisons.mpc_vs_dls`` block).
 
 The control step and the comparison run at the trial's 500 Hz (configs/default.yaml servo.control_rate_hz,
 equal to sim_default.yaml physics.control_rate) with the controllers' default configs.
@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from estimation.state import NeedleEstimate, TrackerCounters, TrackStatus
 from experiments.bench.item import Item, no_call, stats, timed
-from planner.frames import transform
+from planner.frames import so3_exp, transform
 from planner.kinematics import PSM
 
 CONTROL_RATE_HZ = 500.0  # the trial's servo rate (configs/default.yaml)
@@ -64,7 +64,54 @@ def controller_items(psm: PSM, seed: int) -> list[Item]:
         item.call = call
         return item
 
-    return [make("mpc", 10), make("mpc", 20), make("dls", 10)]
+    return [make("mpc", 10), make("mpc", 20), make("dls", 10), predicted_reference_item(psm)]
+
+
+# A moving, turning pose goal (issue 16): the wandering needle's grasp pose, 10 mm and 0.1 rad at 0.5 Hz
+# (~30 mm/s and ~0.3 rad/s peak), ahead of the tip, with its velocities as the filter would hand them.
+PREDICTED_AMPLITUDE_M = 0.010
+PREDICTED_ANGLE_RAD = 0.1
+PREDICTED_HZ = 0.5
+
+
+def predicted_reference_item(psm: PSM) -> Item:
+    """`mpc_step_predicted_n10`: the MPC step (N=10, 1 kHz, jerk limiter on, with the safety filter) on a
+    pose goal moving and turning with its constant-velocity prediction (`ServoTarget.moving(v, w)`), in a
+    closed loop from home. Counts: OSQP iterations; -1 marks a DLS fallback."""
+    from servo import make_controller
+    from servo.config import MPCConfig, ServoConfig
+    from servo.types import ServoTarget
+
+    cfg = ServoConfig(mpc=MPCConfig(horizon=10, jerk_limit_scale=1.0))
+    ctrl = make_controller("mpc", cfg, psm)
+    ctrl.reset(psm.q_home)
+    T0 = psm.fk(psm.q_home)
+    axis = np.array([0.6, 0.0, 0.8])
+    w_hz = 2.0 * math.pi * PREDICTED_HZ
+    statuses: Counter[str] = Counter()
+    item = Item("mpc_step_predicted_n10", "MPC control step incl. jerk limiter and safety filter, N=10, on a moving "
+                "and turning goal with its velocities (issue 16)", no_call, count_name="osqp_iterations")
+
+    def call(i: int) -> None:
+        t = (i + 1) * cfg.dt
+        s, c = math.sin(w_hz * t), math.cos(w_hz * t)
+        wander = np.array([s, math.sin(0.7 * w_hz * t), 0.5 * math.sin(1.3 * w_hz * t)])
+        wander_rate = w_hz * np.array([c, 0.7 * math.cos(0.7 * w_hz * t), 0.65 * math.cos(1.3 * w_hz * t)])
+        R = so3_exp(axis * PREDICTED_ANGLE_RAD * s) @ T0[:3, :3]
+        goal = ServoTarget(T0[:3, 3] + PREDICTED_AMPLITUDE_M * wander, R).moving(
+            PREDICTED_AMPLITUDE_M * wander_rate, axis * PREDICTED_ANGLE_RAD * w_hz * c)
+        cmd = ctrl.step(goal)
+        statuses[cmd.solver_status or cmd.source.value] += 1
+        item.counts.append(cmd.iterations if cmd.source.value == "mpc" else -1)
+
+    def extra(samples: NDArray[np.float64]) -> dict[str, Any]:
+        n = sum(statuses.values())
+        solved = sum(v for k, v in statuses.items() if k == "solved")
+        return {"osqp_status": dict(statuses), "solved_share": solved / n if n else None}
+
+    item.call = call
+    item.extra = extra
+    return item
 
 
 # ------------------------------------------------------------------------------ the task's control step

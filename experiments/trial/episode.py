@@ -3,7 +3,8 @@
 The episode sees the world only as the robot would: the arm (`ArmInterface`, measured joints in,
 ``servo_jp`` out), the stereo endoscope (`CameraInterface`) and the clock (`ClockInterface`), plus the
 scripted assistant that plays the human (`AssistantScript`: it moves the needle, holds it still, and lets
-go when the task enters VERIFY, so the lift tests a grasp held by friction). No ground truth reaches it.
+go when the task enters VERIFY, so the lift tests a grasp held by friction; with `task.grasp_moving` its
+hand moves until the PSM's jaws have closed, then holds still, as a hand-off does). No ground truth reaches it.
 
 Everything else a trial does (scoring on ground truth, the picture's arrays, the GIF, the streamed
 setpoints) is an `EpisodeObserver`: the episode calls each observer's hooks at fixed points of `step`
@@ -112,6 +113,8 @@ class Episode:
         # A correction refused as implausible withholds the estimate: the task holds (docs/tool-feedback.md).
         out = self.task.step(t, None if self.tool is not None and self.tool.refused else self.estimate)
         state = self.task.state
+        if self.task.cfg.grasp_moving and state is TaskState.CLOSE and out.jaw <= self.task.cfg.jaw_closed_rad:
+            self.assistant.feel_grasp(t)  # the moving hand stops once the jaws have closed (a hand-off)
         if state is not self._state:
             if state is TaskState.VERIFY:
                 self.assistant.release(t)  # the lift must test the PSM's grasp, not the assistant's

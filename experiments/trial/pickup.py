@@ -107,7 +107,7 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
     camera = world.camera
 
     rng = np.random.default_rng([cfg.seed, index])
-    T_start = start_pose(gt.T_world_needle(), gt.T_world_ws[:3, :3], cfg.assistant, rng)
+    T_start = start_pose(gt.T_world_needle(), gt.T_world_ws[:3, :3], cfg.assistant, rng, index)
     assistant = AssistantScript(world.grasper, cfg.assistant, T_start, int(rng.integers(2**31)))
 
     scorer = GroundTruthScorer(gt, plans, world.params.jaw.length, cfg.scoring)
@@ -171,7 +171,8 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
         plan=None if plan is None else PlanSummary(plan.solver.value, plan.status.value, plan.params.s,
                                                    math.degrees(plan.jaw_plane_angle), plan.solve_time),
         servo=servo_metrics(psm, recorder, commands.stream, assistant.t_still,
-                            next((tr.t for tr in task.transitions if tr.target is TaskState.CLOSE), None)),
+                            next((tr.t for tr in task.transitions if tr.target is TaskState.CLOSE), None),
+                            assistant.presented_at),
         needle_start_offset_mm=float(np.linalg.norm(T_start[:3, 3] - world.cfg.needle.T_world_needle[:3, 3]) * 1e3),
         video=None if video_info is None else VideoSummary(video_info.path.name, video_info.frames,
                                                            video_info.frames_over_limit),

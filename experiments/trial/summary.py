@@ -18,22 +18,38 @@ from sim_bridge.grasp_eval import GraspOutcome
 
 _CHECKS = tuple(f.name for f in dataclasses.fields(SutureReadyChecks))
 
-# The per-trial servo metrics (`experiments.servo_metrics`) the summary aggregates over trials.
-SERVO_KEYS = ("tracking_rms_mm", "settle_time_s", "limit_violations", "clamps", "fallbacks",
-              "peak_joint_speed_frac", "peak_joint_jerk_frac", "p99_joint_jerk_frac", "time_to_grasp_s")
+# The per-trial servo metrics (`experiments.servo_metrics`) the summary aggregates over trials: the counts
+# are summed over trials, every other one gets its mean, median, min and max (over trials that have it).
+SERVO_COUNTS = ("limit_violations", "clamps", "filter_interventions", "fallbacks")
+SERVO_KEYS = ("tracking_rms_mm", "settle_time_s", *SERVO_COUNTS,
+              "peak_joint_speed_frac", "peak_joint_jerk_frac", "p99_joint_jerk_frac",
+              "servo_peak_joint_jerk_frac", "servo_p99_joint_jerk_frac", "filter_peak_joint_jerk_frac",
+              "law_peak_joint_jerk_frac", "brake_peak_joint_jerk_frac", "solved_peak_joint_jerk_frac",
+              "constraint_activity", "qp_active_share", "osqp_solved_share",
+              "time_to_grasp_s", "time_to_grasp_after_present_s")
+
+
+def _stats(v: list[float]) -> dict[str, float | None]:
+    if not v:
+        return {"mean": None, "median": None, "min": None, "max": None}
+    return {"mean": float(np.mean(v)), "median": float(np.median(v)), "min": float(np.min(v)),
+            "max": float(np.max(v))}
 
 
 def servo_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """The ablation's servo figures over trials: mean and max of each per-trial metric, totals of the
-    counts, and the solve-time percentiles (median of the per-trial medians, max of the p99s) [ms]."""
+    """The ablation's servo figures over trials: totals of the counts (`SERVO_COUNTS`, and of the steps
+    with each kind of filter event), mean, median, min and max of each other per-trial metric, the trials
+    with a fallback, and the solve-time percentiles
+    (median of the per-trial medians, max of the p99s) [ms]."""
     blocks = [r["servo"] for r in records if isinstance(r.get("servo"), dict)]
     out: dict[str, Any] = {}
     for key in SERVO_KEYS:
         v = [b[key] for b in blocks if b.get(key) is not None]
-        if key in ("limit_violations", "clamps", "fallbacks"):
-            out[key] = int(sum(v))
-        else:
-            out[key] = {"mean": float(np.mean(v)) if v else None, "max": float(np.max(v)) if v else None}
+        out[key] = int(sum(v)) if key in SERVO_COUNTS else _stats(v)
+    out["trials_with_fallback"] = sum(bool(b.get("fallbacks")) for b in blocks)
+    kinds = sorted({k for b in blocks for k in (b.get("filter_event_steps") or {})})
+    out["filter_event_steps"] = {k: int(sum((b.get("filter_event_steps") or {}).get(k, 0) for b in blocks))
+                                 for k in kinds}
     med = [b["solve_time_ms"]["median"] for b in blocks if b.get("solve_time_ms", {}).get("median") is not None]
     p99 = [b["solve_time_ms"]["p99"] for b in blocks if b.get("solve_time_ms", {}).get("p99") is not None]
     out["solve_time_ms"] = {"median": float(np.median(med)) if med else None,

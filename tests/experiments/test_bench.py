@@ -27,6 +27,7 @@ REPO = Path(__file__).resolve().parents[2]
 # Written out (not taken from experiments.bench), so that dropping an item fails here.
 REQUIRED_ITEMS = {"fk_numpy", "fk_casadi", "fk_pinocchio", "jacobian_numpy", "jacobian_pinocchio", "analytic_ik",
                   "dls_ik", "ruckig_7dof", "ruckig_path_3step", "mpc_step_n10", "mpc_step_n20", "dls_step",
+                  "mpc_step_predicted_n10",
                   "control_step", "grasp_plan", "perception_640x480", "perception_1280x1024",
                   "perception_markers_640x480", "perception_markers_wire_640x480", "perception_wire_640x480",
                   "tool_feedback_frame_640x480", "marker_detection_640x480", "triangulation_3pts", "kf_step",

@@ -4,17 +4,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from estimation.config import EstimationConfig
 from estimation.needle import NeedleModel
 from experiments import bench
+from experiments.assistant import AssistantConfig, start_pose
 from experiments.cli import JOBS, main
 from experiments.config import apply_overrides, as_dict, build, read_yaml
 from planner.errors import ConfigError
+from planner.frames import so3_exp
 from planner.grasp.config import load_grasp_config
 from planner.psm_params import load_psm_params
 from sim_bridge.config import load_sim_config
+from sim_bridge.grasper import RandomWander
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 # Files in configs/ that are data, not configs: OpenCV camera calibration, the paper's numbers, demos.
@@ -79,3 +83,63 @@ def test_base_inheritance_of_the_shipped_sim_configs() -> None:
     assert fast.reality_gap == gap.reality_gap != base.reality_gap  # sim_gap_fast.yaml -> sim_gap.yaml -> default
     assert (fast.camera.msaa_samples, gap.camera.msaa_samples) == (0, base.camera.msaa_samples)
     assert gap.needle.radius == base.needle.radius
+
+
+def test_start_offsets_move_trial_k_by_offset_k_mod_n_and_change_nothing_else() -> None:
+    """`assistant.start_offsets_ws_m` (configs/limits_edge.yaml): trial k's start pose is the same random draw
+    plus offsets[k % n] along ws axes; without offsets the pose is bit-identical to the random spread alone."""
+    T0 = np.eye(4)
+    T0[:3, 3] = (0.01, -0.02, 0.03)
+    R_world_ws = so3_exp(np.array([0.1, -0.4, 0.7]))
+    offsets = [(-0.02, 0.0, 0.0), (0.0, -0.02, 0.005)]
+    plain = AssistantConfig(present_s=1.0, start_position_spread_m=0.008, start_angle_spread_rad=0.25)
+    chosen = AssistantConfig(present_s=1.0, start_position_spread_m=0.008, start_angle_spread_rad=0.25,
+                             start_offsets_ws_m=offsets)
+    for k in range(4):
+        a = start_pose(T0, R_world_ws, plain, np.random.default_rng([0, k]), k)
+        b = start_pose(T0, R_world_ws, chosen, np.random.default_rng([0, k]), k)
+        np.testing.assert_array_equal(a[:3, :3], b[:3, :3])  # the same rotation draw
+        np.testing.assert_allclose(R_world_ws.T @ (b[:3, 3] - a[:3, 3]), offsets[k % 2], atol=1e-15)
+    # The default draws as before the option existed (the trial index does not enter the draw).
+    np.testing.assert_array_equal(start_pose(T0, R_world_ws, plain, np.random.default_rng([0, 3]), 3),
+                                  start_pose(T0, R_world_ws, plain, np.random.default_rng([0, 3])))
+    with pytest.raises(ConfigError) as info:
+        AssistantConfig(present_s=0.0, start_offsets_ws_m=offsets)  # never carried there
+    assert info.value.key_path == "start_offsets_ws_m"  # relative to the object, as every config's own check
+    with pytest.raises(ConfigError) as info:
+        build(JOBS["pickup_trial"][0], {"job": "pickup_trial", "assistant": {
+            "present_s": 0.0, "start_offsets_ws_m": offsets}})
+    assert info.value.key_path == "assistant.start_offsets_ws_m"
+    with pytest.raises(ConfigError):
+        build(JOBS["pickup_trial"][0], {"job": "pickup_trial", "assistant": {
+            "present_s": 1.0, "start_offsets_ws_m": [[0.08, 0.0, 0.0]]}})  # beyond the endoscope's view
+
+
+def _wander_speeds(name: str, seeds: int = 20) -> tuple[float, float]:
+    """Median over wander seeds of the peak and of the mean speed [m/s] of the needle's translation under
+    the config's RandomWander (the rotation's 12 mm lever adds < 1 mm/s at 0.05 rad), after the 0.5 s ramp."""
+    a = build(JOBS["pickup_trial"][0], read_yaml(CONFIGS / name)).assistant
+    dt = 0.005  # [s] 200 samples a second: a 1 Hz sinusoid's peak within 0.05 %
+    t = np.arange(0.5, min(a.wander_s, 20.0), dt)
+    peaks, means = [], []
+    for seed in range(seeds):
+        w = RandomWander(np.eye(4), a.wander_amplitude_m, 0.0, a.wander_max_frequency_hz, seed, 0.0)
+        p = np.array([w.T_world_grasper(x)[:3, 3] for x in t])
+        v = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
+        peaks.append(v.max())
+        means.append(v.mean())
+    return float(np.median(peaks)), float(np.median(means))
+
+
+def test_the_moving_needle_configs_move_it_as_their_comments_say() -> None:
+    """fast_follow.yaml: peak speed ~30 mm/s; dynamic_grasp.yaml: a typical speed within 5-15 mm/s (issue 16)."""
+    peak, _ = _wander_speeds("fast_follow.yaml")
+    assert 0.024 < peak < 0.036
+    _, mean = _wander_speeds("dynamic_grasp.yaml")
+    assert 0.005 < mean < 0.015
+    cfg = build(JOBS["pickup_trial"][0], read_yaml(CONFIGS / "dynamic_grasp.yaml"))
+    assert cfg.assistant.wander_s > cfg.time_budget_s  # never still before VERIFY releases it
+    assert cfg.task.grasp_moving
+    for name in ("limits_edge.yaml", "fast_follow.yaml", "dynamic_grasp.yaml"):
+        c = build(JOBS["pickup_trial"][0], read_yaml(CONFIGS / name))
+        assert (c.controller, c.seed, c.servo.mpc.jerk_limit_scale) == ("both", 0, 1.0), name

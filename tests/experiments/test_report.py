@@ -215,3 +215,57 @@ def test_success_and_suture_ready_side_by_side_the_paper_has_no_suture_ready_num
     assert any(line.startswith("- trial 1: success") and "not suture-ready: jaw_perpendicular" in line
                for line in lines)
     assert not any(line.startswith("- trial 0:") for line in lines)
+
+
+def test_ablation_table_has_one_column_per_controller(tmp_path: Path, paper: dict[str, Any]) -> None:
+    """The DLS-vs-MPC table (issue 16) shows each controller's own summary numbers, n/a where one has none."""
+    def stats(median: float, mx: float) -> dict[str, float]:
+        return {"mean": median, "median": median, "min": median / 2, "max": mx}
+
+    no_stats = {"mean": None, "median": None, "min": None, "max": None}
+
+    servo = {
+        "mpc": {"time_to_grasp_after_present_s": stats(3.25, 7.5), "tracking_rms_mm": stats(0.42, 1.5),
+                "constraint_activity": stats(0.125, 0.5), "qp_active_share": stats(0.1, 0.25),
+                "filter_interventions": 12, "peak_joint_jerk_frac": stats(0.5, 2.5),
+                "p99_joint_jerk_frac": stats(0.0625, 0.1), "servo_peak_joint_jerk_frac": stats(0.25, 0.75),
+                "servo_p99_joint_jerk_frac": stats(0.03125, 0.05), "filter_peak_joint_jerk_frac": stats(0.5, 0.875),
+                "law_peak_joint_jerk_frac": stats(0.2, 0.375), "brake_peak_joint_jerk_frac": stats(1.0, 1.25),
+                "solve_time_ms": {"median": 0.61, "p99": 2.5}, "osqp_solved_share": stats(0.99, 1.0),
+                "fallbacks": 3, "trials_with_fallback": 2, "limit_violations": 0,
+                "filter_event_steps": {"scale:rcm_cone": 5, "trim:velocity": 7},
+                "solved_peak_joint_jerk_frac": stats(0.5, 0.625)},
+        "dls": {"time_to_grasp_after_present_s": stats(4.5, 9.0), "tracking_rms_mm": stats(1.25, 3.0),
+                "constraint_activity": stats(0.375, 0.625), "qp_active_share": stats(0.0, 0.0), "clamps": 40,
+                "solve_time_ms": {"median": 0.05, "p99": 0.125}, "osqp_solved_share": no_stats,
+                "fallbacks": 0, "trials_with_fallback": 0, "limit_violations": 0},
+    }
+    recs = {n: synthetic_records(4, n, seed=k) for k, n in enumerate(servo)}
+    blocks = {n: {**summarise(recs[n], n), "n_suture_ready": 3 - k, "servo": servo[n]} for k, n in enumerate(servo)}
+    report = write_report(tmp_path, {"controllers": blocks}, recs["mpc"] + recs["dls"],
+                          {"job": "pickup_trial", "seed": 0}, paper, ENVIRONMENT).read_text()
+    assert table_row(report, "figure")[1:3] == ["mpc", "dls"]
+    assert "## DLS vs MPC" in report
+    assert table_row(report, "success (n of N)")[1] == f"{blocks['mpc']['n_success']} / 4 " \
+        f"({100 * blocks['mpc']['n_success'] / 4:.1f} %)"
+    assert table_row(report, "suture-ready (n of N)")[1:3] == ["3 / 4 (75.0 %)", "2 / 4 (50.0 %)"]
+    assert table_row(report, "time to grasp after presentation, median / max [s]")[1:3] == ["3.25 / 7.5", "4.5 / 9"]
+    assert table_row(report, "tracking RMS, median / max [mm]")[1:3] == ["0.42 / 1.5", "1.25 / 3"]
+    assert table_row(report, "constraint activity, mean / max [-]")[1:3] == ["0.125 / 0.5", "0.375 / 0.625"]
+    # DLS's block has the old name only (clamps): the same count.
+    assert table_row(report, "filter interventions, total [steps]")[1:3] == ["12", "40"]
+    assert table_row(report, "peak / p99 jerk, stream, max / median [x max_jerk]")[1:3] == ["2.5 / 0.0625", "n/a / n/a"]
+    assert table_row(report, "peak / p99 jerk, servo only, max / median [x max_jerk]")[1] == "0.75 / 0.0312"
+    assert table_row(report, "peak jerk, filter's own / law's own, max [x max_jerk]")[1] == "0.875 / 0.375"
+    assert table_row(report, "peak jerk, brake, max [x max_jerk]")[1] == "1.25"
+    assert table_row(report, "solve time, median / p99 [ms]")[1:3] == ["0.61 / 2.5", "0.05 / 0.125"]
+    assert table_row(report, "OSQP solved share, mean / min [-]")[1:3] == ["0.99 / 0.495", "n/a / n/a"]
+    assert table_row(report, "fallbacks, total / trials with one")[1:3] == ["3 / 2", "0 / 0"]
+    assert table_row(report, "limit violations, total")[1:3] == ["0", "0"]
+    assert table_row(report, "filter events by kind, total [steps]")[1:3] == ["scale:rcm_cone 5, trim:velocity 7",
+                                                                              "n/a"]
+    assert table_row(report, "peak jerk, OSQP-solved steps only, max [x max_jerk]")[1:3] == ["0.625", "n/a"]
+    assert len(table_row(report, "tracking RMS, median / max [mm]")) == 4  # the note's |...| is escaped
+    # The side-by-side table of every servo number is still there, and so is its plot.
+    assert table_row(report, "metric")[1:] == ["mpc", "dls"]
+    assert "fig_servo_metrics.png" in assert_valid_pngs(report, tmp_path)

@@ -150,7 +150,7 @@ def test_ablation_summary_has_one_block_per_controller_on_the_same_trials() -> N
     assert set(s["controllers"]) == {"mpc", "dls"}
     mpc, dls = s["controllers"]["mpc"], s["controllers"]["dls"]
     assert (mpc["n_trials"], mpc["n_success"], dls["n_success"], dls["n_fail"]) == (3, 3, 1, 2)
-    assert mpc["servo"]["tracking_rms_mm"] == {"mean": 2.0, "max": 3.0}
+    assert mpc["servo"]["tracking_rms_mm"] == {"mean": 2.0, "median": 2.0, "min": 1.0, "max": 3.0}
     assert mpc["servo"]["clamps"] == 9
     assert mpc["servo"]["solve_time_ms"] == {"median": 0.4, "p99": 1.5}
     assert s["n_trials"] == 6

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from planner.errors import InvalidInput
+from planner.frames import rotation_angle, so3_exp
 from planner.kinematics import PSM
 from servo import make_controller
 from servo.config import ServoConfig
@@ -69,3 +70,29 @@ def test_a_goal_velocity_must_be_a_finite_3_vector() -> None:
         goal.moving([0.0, np.nan, 0.0])
     with pytest.raises(InvalidInput):
         goal.moving([0.0, 0.0])
+
+
+def _steady_rotation_lag(psm: PSM, kind: str, feedforward: bool, seconds: float = 2.0) -> float:
+    """The angle [rad] between the tip and a goal that starts at the tip's pose and turns at W_GOAL_RC."""
+    cfg = ServoConfig()
+    ctrl = make_controller(kind, cfg, psm)
+    ctrl.reset(psm.q_home)
+    T0 = psm.fk(psm.q_home)
+    n = round(seconds / cfg.dt)
+    for k in range(1, n + 1):
+        goal = ServoTarget(T0[:3, 3].copy(), so3_exp(W_GOAL_RC * k * cfg.dt) @ T0[:3, :3])
+        cmd = ctrl.step(goal.moving(np.zeros(3), W_GOAL_RC) if feedforward else goal)
+    R_goal = so3_exp(W_GOAL_RC * n * cfg.dt) @ T0[:3, :3]
+    return rotation_angle(psm.fk(cmd.q)[:3, :3].T @ R_goal)
+
+
+W_GOAL_RC = np.array([0.0, 0.15, 0.1])  # [rad/s]: ~10 deg/s, a hand turning the needle (the wander's 0.1 rad at 0.3 Hz)
+
+
+def test_the_mpc_with_the_goals_turn_lags_a_tenth_of_the_mpc_without(psm: PSM) -> None:
+    """Rotation feedforward: with `w_rc` the MPC tracks the goal's constant-rate turn; without it the error
+    decays at the time constant tau and the lag is about |w| tau (0.036 rad here, plus the weights' bias)."""
+    without = _steady_rotation_lag(psm, "mpc", False)
+    tau = ServoConfig().mpc.time_constant_s
+    assert without == pytest.approx(float(np.linalg.norm(W_GOAL_RC)) * tau, rel=0.3)
+    assert _steady_rotation_lag(psm, "mpc", True) <= 0.1 * without
