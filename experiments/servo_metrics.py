@@ -23,8 +23,8 @@ Ruckig or the brake). `servo_metrics` turns both into the per-trial block of the
 
 Issue 16 (scenarios that separate DLS and MPC) adds, over the controller's own steps:
 
-- ``constraint_activity``: share of controller steps with an MPC inequality row active at the solution
-  (``ServoCommand.active_rows > 0``) or a safety-filter event [-]; ``qp_active_share`` the first alone
+- ``constraint_activity``: share of controller steps with an MPC limit row active at the solution
+  (``ServoCommand.active_rows > 0``: velocity, joint, cone, workspace rows) or a safety-filter event [-]; ``qp_active_share`` the first alone
   (0 for DLS, which has no rows);
 - ``filter_interventions``: the same count as ``clamps`` (kept under both names);
 - ``servo_peak_joint_jerk_frac`` / ``servo_p99_joint_jerk_frac``: the jerk of the controller's own
@@ -33,7 +33,7 @@ Issue 16 (scenarios that separate DLS and MPC) adds, over the controller's own s
   and ``law_peak_joint_jerk_frac`` (windows without), and ``brake_peak_joint_jerk_frac`` (windows of
   consecutive controller or brake outputs with a brake step in them: the hold's own jerk and its joins),
   and ``solved_peak_joint_jerk_frac`` (windows of 4 OSQP-solved MPC steps without a filter event: what the
-  MPC's own jerk rows allow; None for DLS);
+  MPC's jerk limiter allows, servo.jerk; None for DLS);
 - ``filter_event_steps``: controller steps with each kind of filter event (``clamp:velocity``,
   ``trim:velocity``, ``override:acceleration``, ``scale:rcm_cone``, ``scale:workspace``, ``scale:joint``):
   which limit bound;

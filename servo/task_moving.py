@@ -12,6 +12,9 @@ docs/moving-grasp.md). On with `TaskConfig.grasp_moving`; off, the paper's proto
   `moving_close_tolerance_rad` now and, predicted, within `moving_capture_tolerance_m` / `_rad` at the end
   of the closing time: a straight line fitted to the error over the last `moving_fit_window_s` (the
   relative pose's constant-velocity prediction), evaluated now and then.
+- A goal that jumps more than `moving_jump_m` / `_rad` from the last one servoed on is not followed (the
+  arm holds); after `moving_implausible_s` of such goals, or `moving_grasp_timeout_s` in GRASP without
+  closing, the approach is abandoned: back to FOLLOW, which plans again.
 - CLOSE: the jaws follow the checked close profile while the arm keeps tracking the grasp; once closed,
   the arm brakes to rest and holds for `jaw_settle_s`; then VERIFY's lift, as in the paper's protocol
   (Ruckig starts from the setpoint's velocity and acceleration, ~0 by then). The rise is measured against
@@ -65,6 +68,7 @@ class MovingGrasp:
     _traj_t0: float
     _plan: GraspPlanLike | None
     _plan_needle: Array | None
+    _t_state: float
 
     def _moving_init(self) -> None:
         self._T_needle_pregrasp: Array | None = None
@@ -72,6 +76,9 @@ class MovingGrasp:
         self._tracking_since: float | None = None
         self._tool_path: deque[tuple[float, Array]] = deque()
         self._grasp_errors: deque[tuple[float, Array]] = deque()  # (t, tool-to-grasp error) in GRASP
+        self._accepted_goal: Array | None = None  # the last goal servoed on (`_plausible`)
+        self._rejected_since: float | None = None
+        self._jump = (0.0, 0.0)
         self._open_profile: JointTrajectory | None = None
         self._open_t0 = 0.0
         self.moving_close_error: tuple[float, float] | None = None  # predicted (m, rad) when the jaws closed
@@ -111,6 +118,7 @@ class MovingGrasp:
         T_needle_rc = inverse(require(self._plan_needle, "the needle the plan was made on"))
         self._T_needle_pregrasp = T_needle_rc @ self.psm.fk(np.asarray(plan.q_pregrasp))
         self._T_needle_grasp = T_needle_rc @ self.psm.fk(np.asarray(plan.q))
+        self._accepted_goal, self._rejected_since = None, None
 
     def _moving_goal(self, est: NeedleEstimate, T_needle_goal: Array) -> tuple[Array, ServoTarget]:
         """The goal pose in /rc on this estimate, and the servo target moving with it."""
@@ -168,22 +176,64 @@ class MovingGrasp:
         self._tracking_since = t if self._tracking_since is None else self._tracking_since
         return t - self._tracking_since >= self.cfg.moving_track_s
 
+    def _plausible(self, t: float, T_rc_goal: Array) -> bool:
+        """Whether this tick's goal is within `moving_jump_m` / `_rad` of the last one servoed on (a needle
+        estimate that jumped, e.g. flipped or mis-associated round the open jaws, is not followed). After
+        `moving_implausible_s` of rejected goals the approach is abandoned (`_abandon`)."""
+        c, last = self.cfg, self._accepted_goal
+        if last is not None:
+            jump_m = float(np.linalg.norm(T_rc_goal[:3, 3] - last[:3, 3]))
+            jump_rad = rotation_angle(last[:3, :3].T @ T_rc_goal[:3, :3])
+            if jump_m > c.moving_jump_m or jump_rad > c.moving_jump_rad:
+                self._rejected_since = t if self._rejected_since is None else self._rejected_since
+                self._jump = (jump_m, jump_rad)
+                return False
+        self._accepted_goal, self._rejected_since = T_rc_goal, None
+        return True
+
+    def _abandoned(self, t: float) -> bool:
+        """Back to FOLLOW (the arm servos up to the following goal, the grasp is planned again) when the
+        goal has been implausible for `moving_implausible_s`, or GRASP has not closed in `moving_grasp_timeout_s`."""
+        c = self.cfg
+        why = ""
+        if self._rejected_since is not None and t - self._rejected_since >= c.moving_implausible_s:
+            jump_m, jump_rad = self._jump
+            why = (f"the needle's estimate jumped {jump_m * 1e3:.1f} mm, {math.degrees(jump_rad):.1f} deg from the "
+                   f"goal servoed on, for {c.moving_implausible_s:g} s")
+        elif self.state is TaskState.GRASP and t - self._t_state >= c.moving_grasp_timeout_s:  # type: ignore[attr-defined]
+            why = f"not within the closing tolerance in {c.moving_grasp_timeout_s:g} s"
+        if not why:
+            return False
+        self._accepted_goal, self._rejected_since = None, None
+        self._go(t, TaskState.FOLLOW, f"moving grasp abandoned: {why}; planning again")
+        return True
+
     def _moving_approach(self, t: float, est: NeedleEstimate | None, closing_s: float) -> str:
         """One PREGRASP or GRASP tick on the moving needle; the mode streamed ('servo' or 'hold')."""
+        if self._abandoned(t):
+            self._hold()
+            return "hold"
         if est is None:
             self._hold()  # no valid estimate: brake, never extrapolate (the module docstring of servo.task)
             return "hold"
         c = self.cfg
         if self.state is TaskState.PREGRASP:  # type: ignore[attr-defined]
             T_goal, target = self._moving_goal(est, require(self._T_needle_pregrasp, "a moving plan"))
+            if not self._plausible(t, T_goal):
+                self._hold()
+                return "hold"
             self._servo(target)
             opened = self._open_jaw(t)
             dp, dr = self._pose_error(T_goal)
             if opened and dp <= c.moving_arrive_m and dr <= c.moving_arrive_rad:
                 self._grasp_errors.clear()
+                self._accepted_goal = None  # the goal moves from the pre-grasp to the grasp, 15 mm on
                 self._go(t, TaskState.GRASP, f"at the moving pre-grasp ({dp * 1e3:.2f} mm, {math.degrees(dr):.2f} deg)")
             return "servo"
         T_goal, target = self._moving_goal(est, require(self._T_needle_grasp, "a moving plan"))
+        if not self._plausible(t, T_goal):
+            self._hold()
+            return "hold"
         self._servo(target)
         self._observe_grasp_error(t, T_goal)
         # Now and at the end of the close: the end alone would let an approach still closing in at speed
@@ -227,11 +277,13 @@ class MovingGrasp:
         traj = require(self._traj, "the close profile")
         local = min(t - self._traj_t0, traj.duration)
         self._jaw = float(traj.at_time(max(local, 0.0)).q[6])
-        if est is None or local >= traj.duration:
+        T_goal, target = (None, None) if est is None else self._moving_goal(
+            est, require(self._T_needle_grasp, "a moving plan"))
+        if T_goal is None or target is None or local >= traj.duration or not self._plausible(t, T_goal):
             self._hold()
             mode = "hold"
         else:
-            self._servo(self._moving_goal(est, require(self._T_needle_grasp, "a moving plan"))[1])
+            self._servo(target)
             mode = "servo"
         # The lift starts from rest, as in the paper's protocol (its minimum duration is a time scaling of a
         # path from rest; a lift from motion would be the time-optimal 0.3 s one the tracker loses).

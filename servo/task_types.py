@@ -115,7 +115,18 @@ class TaskConfig:
     # them, 5 tan 30 deg = 2.9 mm) and `_rad` (10 deg: the suture-ready perpendicularity check): over 0.8 s
     # the line's slope carries the estimate's velocity noise (~3-5 mm/s in the first sim trials), which no
     # 1 mm tolerance survives. replan_at_pregrasp and correct_at_grasp do not apply: the loop is closed.
+    # In the first 40-trial sim run the estimate flipped or jumped 20-50 mm while the open jaws hovered round
+    # the needle, and the servo chased it (3 of 12 MPC trials ended > 20 mm off). A goal that jumps more than
+    # `moving_jump_m` (3 mm: 2.5x the hand's ~30 mm/s peak over a 40 ms frame plus the estimate's ~0.5 mm
+    # frame-to-frame noise) or `moving_jump_rad` (10 deg: ~5x the estimate's frame-to-frame rotation noise)
+    # from the last goal servoed on is not followed; after `moving_implausible_s` (0.5 s: ~12 frames) of them,
+    # or `moving_grasp_timeout_s` (3 s: the time-to-grasp budget) in GRASP without closing, the
+    # approach is abandoned and planned again from FOLLOW.
     grasp_moving: Bool = False
+    moving_jump_m: Float = Field(0.003, ge=1e-4, le=0.05)
+    moving_jump_rad: Float = Field(0.1745, ge=1e-3, le=3.2)
+    moving_implausible_s: Float = Field(0.5, ge=0.0, le=10.0)
+    moving_grasp_timeout_s: Float = Field(3.0, ge=0.1, le=60.0)
     moving_track_s: Float = Field(0.5, ge=0.0, le=60.0)
     moving_arrive_m: Float = Field(0.002, ge=1e-5, le=0.05)
     moving_arrive_rad: Float = Field(0.0873, ge=1e-4, le=1.0)

@@ -15,7 +15,7 @@ from experiments.assistant import AssistantConfig, AssistantScript
 from experiments.trial.episode import Episode, EpisodeObserver
 from experiments.trial.record import RECORD_FIELDS, PlanSummary, TrialRecord, base_record, record_key
 from experiments.trial.suture import SutureReadyChecks, SutureReadyMeasures
-from servo.task import TaskOutput, TaskState, Transition
+from servo.task import TaskConfig, TaskOutput, TaskState, Transition
 from sim_bridge.grasp_eval import GraspOutcome, HoldResult
 from sim_bridge.interfaces import StereoFrame
 
@@ -82,7 +82,9 @@ class Pipeline:
 class Task:
     """Enters `script[tick]` at that tick's step; HOME -> FOLLOW on `start`."""
 
-    def __init__(self, script: dict[int, TaskState], events: list[tuple[Any, ...]]) -> None:
+    def __init__(self, script: dict[int, TaskState], events: list[tuple[Any, ...]],
+                 config: TaskConfig | None = None) -> None:
+        self.cfg = config or TaskConfig()
         self.state = TaskState.HOME
         self.transitions: list[Transition] = []
         self.script, self.events = script, events
@@ -102,7 +104,8 @@ class Task:
         if self._ticks in self.script:
             self._go(t, self.script[self._ticks])
         self._ticks += 1
-        return TaskOutput(t, self.state, np.full(6, t), -0.1, "servo")
+        jaw = self.cfg.jaw_closed_rad if self.state is TaskState.CLOSE else -0.1  # closed once in CLOSE
+        return TaskOutput(t, self.state, np.full(6, t), jaw, "servo")
 
 
 class Assistant:
@@ -118,6 +121,9 @@ class Assistant:
 
     def release(self, t: float) -> None:
         self.events.append(("assistant.release", t))
+
+    def feel_grasp(self, t: float) -> None:
+        self.events.append(("assistant.feel_grasp", t))
 
 
 class Recorder(EpisodeObserver):
@@ -140,12 +146,13 @@ class Recorder(EpisodeObserver):
         self.ticks.append(t)
 
 
-def _episode(script: dict[int, TaskState], budget_s: float = 10.0,
-             pipeline: Pipeline | None = None) -> tuple[Episode, SimpleNamespace]:
+def _episode(script: dict[int, TaskState], budget_s: float = 10.0, pipeline: Pipeline | None = None,
+             config: TaskConfig | None = None) -> tuple[Episode, SimpleNamespace]:
     events: list[tuple[Any, ...]] = []
     clock = Clock()
     parts = SimpleNamespace(events=events, clock=clock, arm=Arm(), camera=Camera(clock),
-                            pipeline=pipeline or Pipeline(), task=Task(script, events), assistant=Assistant(events),
+                            pipeline=pipeline or Pipeline(), task=Task(script, events, config),
+                            assistant=Assistant(events),
                             observer=Recorder(events))
     ep = Episode(parts.arm, parts.camera, clock, parts.pipeline, parts.task, parts.assistant,  # type: ignore[arg-type]
                  budget_s, [parts.observer])
@@ -203,6 +210,32 @@ def test_an_exception_in_a_step_ends_the_episode_with_its_error() -> None:
     assert "Traceback" in end.error
     assert "synthetic estimator failure" in end.error
     assert len(p.arm.q) == FRAME_EVERY_TICKS  # the ticks before the failing frame
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_a_moving_hand_stops_once_the_jaws_have_closed_and_only_then(moving: bool) -> None:
+    """With task.grasp_moving the hand feels the grasp when the commanded jaw reaches its closed angle in
+    CLOSE (a hand-off), before it lets go at VERIFY; in the paper's protocol the hand is never told."""
+    ep, p = _episode({2: TaskState.CLOSE, 4: TaskState.VERIFY, 6: TaskState.DONE},
+                     config=TaskConfig(grasp_moving=moving))
+    ep.run()
+    felt = [e for e in p.events if e[0] == "assistant.feel_grasp"]
+    if not moving:
+        assert felt == []
+        return
+    assert [e[1] for e in felt] == pytest.approx([2 * PERIOD_S, 3 * PERIOD_S])  # the two CLOSE ticks
+    released = next(e[1] for e in p.events if e[0] == "assistant.release")
+    assert released > felt[-1][1]
+
+
+def test_feel_grasp_stops_a_wandering_hand_and_leaves_a_still_one() -> None:
+    g = Grasper()
+    a = AssistantScript(g, AssistantConfig(wander_s=60.0), np.eye(4), 7)  # type: ignore[arg-type]
+    a.start(0.0)
+    a.feel_grasp(1.0)
+    a.feel_grasp(1.5)  # already still: nothing more
+    assert g.calls == ["wander", "hold_still"]
+    assert a.t_still == 1.0
 
 
 class Grasper:

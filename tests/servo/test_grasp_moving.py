@@ -98,7 +98,7 @@ def test_the_jaws_close_inside_the_tolerance_and_on_the_needle(psm: PSM, mpc_run
 
 def test_the_jaws_never_close_outside_the_tolerance(psm: PSM) -> None:
     # 10 um: far below what a servo on a moving goal holds; the task waits in GRASP until its timeout.
-    task = make_moving_task(psm, moving_close_tolerance_m=1e-5, motion_timeout_s=3.0)
+    task = make_moving_task(psm, moving_close_tolerance_m=1e-5, motion_timeout_s=3.0, moving_grasp_timeout_s=60.0)
     outs = run_until(task, psm, moving_script(psm), 20.0)
     assert TaskState.CLOSE not in [tr.target for tr in task.transitions]
     assert task.state is TaskState.FAILED
@@ -137,7 +137,7 @@ def test_without_grasp_moving_the_paper_protocol_waits_for_stillness(psm: PSM) -
 def test_dls_lags_the_moving_grasp_by_v_tau_and_never_closes(psm: PSM) -> None:
     # The DLS law reacts to the error: its steady lag is |v| tau = 7.2 mm/s x 0.2 s = 1.44 mm, outside the
     # 1 mm tolerance, so on this needle it waits in GRASP until the timeout (the MPC closes: tests above).
-    task = make_moving_task(psm, law="dls", motion_timeout_s=3.0)
+    task = make_moving_task(psm, law="dls", motion_timeout_s=3.0, moving_grasp_timeout_s=60.0)
     outs = run_until(task, psm, moving_script(psm), 20.0)
     assert task.state is TaskState.FAILED
     assert "timeout in grasp" in task.transitions[-1].reason
@@ -146,3 +146,39 @@ def test_dls_lags_the_moving_grasp_by_v_tau_and_never_closes(psm: PSM) -> None:
     lag = [np.linalg.norm(psm.fk(o.q)[:3, 3] - (CENTRE_RC + V_NEEDLE_RC * o.t)) for o in late]
     tau = ServoConfig().dls.time_constant_s
     assert np.mean(lag) == pytest.approx(np.linalg.norm(V_NEEDLE_RC) * tau, rel=0.05)
+
+
+def test_a_grasp_not_closed_in_time_is_abandoned_and_planned_again(psm: PSM) -> None:
+    task = make_moving_task(psm, moving_close_tolerance_m=1e-5, moving_grasp_timeout_s=1.0, follow_timeout_s=60.0)
+    run_until(task, psm, moving_script(psm), 6.0)
+    visits = states(task)
+    assert visits[:5] == ["follow", "plan", "pregrasp", "grasp", "follow"]
+    assert "not within the closing tolerance in 1 s" in task.transitions[4].reason
+    assert visits.count("plan") >= 2  # planned again from FOLLOW
+
+
+def test_a_jumping_estimate_is_not_followed_and_ends_the_approach(psm: PSM) -> None:
+    """In GRASP the estimate jumps 10 mm (a flip round the jaws, say): the arm holds instead of chasing it,
+    and after `moving_implausible_s` the task goes back to FOLLOW."""
+    base = moving_script(psm)
+    jump: dict[str, float] = {}
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate:
+        est = base(t, task)
+        if task.state is TaskState.GRASP or "t" in jump:
+            jump.setdefault("t", t + 0.2)  # 0.2 s into GRASP
+        if "t" in jump and t >= jump["t"] and task.state is not TaskState.FOLLOW:
+            return moving_estimate(t, CENTRE_RC + V_NEEDLE_RC * t + np.array([0.010, 0.0, 0.0]), V_NEEDLE_RC)
+        return est
+
+    task = make_moving_task(psm, moving_grasp_timeout_s=60.0, moving_close_tolerance_m=1e-5)
+    outs = run_until(task, psm, script, 4.0)
+    back = next(tr for tr in task.transitions if tr.source is TaskState.GRASP)
+    assert back.target is TaskState.FOLLOW
+    # 10 mm, plus the needle's own motion since the last goal servoed on (7.2 mm/s for 0.5 s at most)
+    jumped_mm = float(back.reason.split("jumped ")[1].split(" mm")[0])
+    assert 10.0 <= jumped_mm <= 10.0 + np.linalg.norm(V_NEEDLE_RC) * 1e3 * 0.5 + 0.1
+    assert back.t == pytest.approx(jump["t"] + task.cfg.moving_implausible_s, abs=2 * DT)
+    held = [o for o in outs if jump["t"] + 0.01 <= o.t < back.t]
+    assert held
+    assert all(o.mode == "hold" for o in held)
