@@ -24,7 +24,8 @@ Ruckig or the brake). `servo_metrics` turns both into the per-trial block of the
 Issue 16 (scenarios that separate DLS and MPC) adds, over the controller's own steps:
 
 - ``constraint_activity``: share of controller steps with an MPC limit row active at the solution
-  (``ServoCommand.active_rows > 0``: velocity, joint, cone, workspace rows) or a safety-filter event [-]; ``qp_active_share`` the first alone
+  (``ServoCommand.active_rows > 0``: velocity, joint, cone, workspace rows) or a safety-filter event [-];
+  ``qp_active_share`` the first alone
   (0 for DLS, which has no rows);
 - ``filter_interventions``: the same count as ``clamps`` (kept under both names);
 - ``servo_peak_joint_jerk_frac`` / ``servo_p99_joint_jerk_frac``: the jerk of the controller's own

@@ -24,7 +24,7 @@ from experiments.trial.suture import SutureReadyChecks, suture_ready
 from planner.frames import inverse, transform
 from planner.grasp.params import GraspParams, T_needle_tip
 from planner.grasp.params import NeedleGeometry as PlannedNeedle
-from servo.task import TaskOutput, TaskState, Transition
+from servo.task import TaskConfig, TaskOutput, TaskState, Transition
 from sim_bridge.grasp_eval import GraspOutcome, GraspPlacement
 from sim_bridge.needle import NeedleGeometry
 from tests.experiments.test_episode import Arm, Assistant, Camera, Clock
@@ -176,6 +176,7 @@ class Task:
     """Enters SCRIPT's states; raises in VERIFY at `raise_at` (None: never)."""
 
     def __init__(self, raise_at: int | None) -> None:
+        self.cfg = TaskConfig()  # the paper's protocol
         self.state = TaskState.HOME
         self.transitions: list[Transition] = []
         self._raise_at = raise_at
