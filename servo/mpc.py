@@ -388,6 +388,7 @@ class MPCController(Controller):
         # Jerk-bounded setpoints (servo.jerk): every proposal, the fallback's and the hold's too.
         self.jerk = None if cfg.jerk_limit_scale is None else JerkLimiter(
             psm.max_acceleration, cfg.jerk_limit_scale * psm.max_jerk, self.dt)
+        self._v_aim = self.safety.v_max - (0.0 if self.jerk is None else self.jerk.j_max * self.dt ** 2)
 
     def _on_reset(self) -> None:
         self._cold = True
@@ -423,7 +424,10 @@ class MPCController(Controller):
         safety filter, which brakes)."""
         if self.jerk is None or not np.isfinite(qd).all():
             return qd
-        return self.jerk.next_velocity(self._qd, self._qdd, qd)
+        # Aimed inside the velocity limit by the limiter's largest one-period overshoot (j dt^2), so that
+        # the filter need never trim the limited command there: a trim of 1e-3 v_max in one tick would be a
+        # jerk spike of ~12x the limit at 500 Hz.
+        return self.jerk.next_velocity(self._qd, self._qdd, np.clip(qd, -self._v_aim, self._v_aim))
 
     def _active_rows(self, x: NDArray[np.float64], A_nz: NDArray[np.float64], lo: NDArray[np.float64],
                      hi: NDArray[np.float64]) -> int:

@@ -114,3 +114,21 @@ def test_the_hold_brakes_jerk_bounded_to_rest(psm: PSM) -> None:
     q = np.array(qs)
     assert np.max(_third_difference(q, cfg.dt) / psm.max_jerk) <= 1.0 + 1e-6
     assert np.max(np.abs(ctrl.setpoint_velocity)) == 0.0  # at rest, exactly
+
+
+def test_the_limited_command_never_needs_the_filters_velocity_trim(psm: PSM) -> None:
+    """A proposal beyond the velocity limit (a DLS fallback's, say): the limited command reaches the limit
+    and the filter never has to trim or clamp it (a trim is a jerk spike)."""
+    cfg = ServoConfig(control_rate_hz=500.0, mpc=MPCConfig(jerk_limit_scale=1.0))
+    ctrl = make_controller("mpc", cfg, psm)
+    ctrl.reset(psm.q_home)
+    v_max = ctrl.safety.v_max
+    wanted = np.zeros(psm.n_joints)
+    wanted[0] = 2.0 * v_max[0]  # the outer yaw: 0.8 s toward its limit is ~0.4 rad of its +-1.59 rad
+    events, peak = [], 0.0
+    for _ in range(400):  # 0.8 s: the limit is reached after v / a + a / j = 0.6 s
+        out = ctrl._advance(ctrl._smooth(wanted))  # what _propose hands the filter
+        events.extend(out.events)
+        peak = max(peak, float(np.max(np.abs(out.qd) / v_max)))
+    assert events == []
+    assert peak == pytest.approx(1.0, abs=1e-3)  # it did reach the limit
