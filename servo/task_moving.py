@@ -125,6 +125,8 @@ class MovingGrasp:
         T_rc_needle = self._T_rc_needle(est)
         T_rc_goal = T_rc_needle @ T_needle_goal
         target = ServoTarget.pose(T_rc_goal)
+        if not self.cfg.predict_target:  # the goal as it is now: the MPC, too, then reacts to the error
+            return T_rc_goal, target
         R_rc_ee = self.T_rc_ee[:3, :3]
         # The goal's origin in the needle frame, for the velocity of that point.
         v_ee = point_velocity_ee(est, T_needle_goal[:3, 3])

@@ -52,8 +52,9 @@ class TaskConfig:
     # Never predict further than this [s]: the estimator's own lost_timeout (configs/estimation.yaml), beyond
     # which a hand-held needle's constant-velocity prediction is ~6.5 mm (1 sigma) off.
     max_prediction_s: Float = Field(0.5, ge=0.0, le=10.0)
-    # FOLLOW's goal moves with the needle filter's velocity (issue 16): the MPC tracks its constant-velocity
-    # prediction over the horizon (servo.mpc); the DLS law ignores it. Off: the paper's reactive following.
+    # The servo's goal moves with the needle filter's velocities (issue 16): FOLLOW's and, with grasp_moving,
+    # the pre-grasp's and the grasp's; the MPC tracks their constant-velocity prediction over the horizon
+    # (servo.mpc); the DLS law ignores them. Off: every goal is the needle as it is now (reactive).
     predict_target: Bool = False
     jaw_open_rad: Float = Field(1.047, ge=-0.698, le=1.396)  # 60 deg
     jaw_closed_rad: Float = Field(-0.349, ge=-0.698, le=1.396)  # dVRK grips at -20 deg
