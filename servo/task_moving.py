@@ -85,18 +85,6 @@ class MovingGrasp:
 
     # -------------------------------------------------------------------------------------- helpers
 
-    def _T_rc_needle(self, est: NeedleEstimate) -> Array:  # the task's (overridden there)
-        raise NotImplementedError
-
-    def _servo(self, target: ServoTarget) -> None:  # the task's
-        raise NotImplementedError
-
-    def _hold(self) -> None:  # the task's
-        raise NotImplementedError
-
-    def _go(self, t: float, target: TaskState, reason: str) -> None:  # the task's
-        raise NotImplementedError
-
     def _record_tool(self, t: float) -> None:
         """Keep the tool's commanded tip in /rc for VERIFY (only with `grasp_moving`)."""
         self._tool_path.append((t, self.psm.fk(self._q)[:3, 3].copy()))
@@ -267,9 +255,6 @@ class MovingGrasp:
         self._open_profile = self.paths.plan(JointState(here, rest, rest), np.append(self._q, self.cfg.jaw_open_rad),
                                              "open")
         self._open_t0 = t
-
-    def _start_close(self, t: float, reason: str) -> None:  # the task's
-        raise NotImplementedError
 
     def _moving_close(self, t: float, est: NeedleEstimate | None) -> tuple[bool, str]:
         """One CLOSE tick: while the jaw follows the close profile the arm keeps tracking the grasp; once

@@ -12,7 +12,7 @@ from planner.kinematics import PSM
 from servo import make_controller
 from servo.config import ServoConfig
 from servo.task import PickupTask, TaskConfig, TaskState
-from tests.servo.test_task import CENTRE_RC, DT, EYE, FakePlanner, states
+from tests.servo.test_task import CENTRE_RC, DT, EYE, FakePlanner, run, states
 
 V_NEEDLE_RC = np.array([0.006, -0.004, 0.0])  # [m/s]: ~7 mm/s, inside the 5-15 mm/s
 
@@ -45,15 +45,6 @@ def make_moving_task(psm: PSM, law: str = "mpc", **cfg: float) -> PickupTask:
     return PickupTask(psm, make_controller(law, ServoConfig(), psm), FakePlanner(psm), EYE, EYE, config)
 
 
-def run_until(task: PickupTask, psm: PSM, script, t_end: float) -> list:
-    task.start(0.0, psm.q_home)
-    t, outs = 0.0, []
-    while t < t_end and task.state not in (TaskState.DONE, TaskState.FAILED):
-        t += DT
-        outs.append(task.step(t, script(t, task)))
-    return outs
-
-
 @pytest.fixture(scope="module")
 def psm() -> PSM:
     return PSM.default()
@@ -62,7 +53,7 @@ def psm() -> PSM:
 @pytest.fixture(scope="module")
 def mpc_run(psm: PSM) -> tuple[PickupTask, list]:
     task = make_moving_task(psm)
-    return task, run_until(task, psm, moving_script(psm), 20.0)
+    return task, run(task, psm, moving_script(psm), 20.0)
 
 
 def test_a_moving_needle_is_grasped_in_closed_loop(psm: PSM, mpc_run) -> None:
@@ -99,7 +90,7 @@ def test_the_jaws_close_inside_the_tolerance_and_on_the_needle(psm: PSM, mpc_run
 def test_the_jaws_never_close_outside_the_tolerance(psm: PSM) -> None:
     # 10 um: far below what a servo on a moving goal holds; the task waits in GRASP until its timeout.
     task = make_moving_task(psm, moving_close_tolerance_m=1e-5, motion_timeout_s=3.0, moving_grasp_timeout_s=60.0)
-    outs = run_until(task, psm, moving_script(psm), 20.0)
+    outs = run(task, psm, moving_script(psm), 20.0)
     assert TaskState.CLOSE not in [tr.target for tr in task.transitions]
     assert task.state is TaskState.FAILED
     assert "timeout in grasp" in task.transitions[-1].reason
@@ -130,7 +121,7 @@ def test_the_predicted_error_is_the_relative_poses_constant_velocity_extrapolati
 def test_without_grasp_moving_the_paper_protocol_waits_for_stillness(psm: PSM) -> None:
     config = TaskConfig(predict_target=True, motion_timeout_s=6.0)
     task = PickupTask(psm, make_controller("mpc", ServoConfig(), psm), FakePlanner(psm), EYE, EYE, config)
-    run_until(task, psm, moving_script(psm), 3.0)  # the needle never stills: the task follows
+    run(task, psm, moving_script(psm), 3.0)  # the needle never stills: the task follows
     assert states(task) == ["follow"]
 
 
@@ -138,7 +129,7 @@ def test_dls_lags_the_moving_grasp_by_v_tau_and_never_closes(psm: PSM) -> None:
     # The DLS law reacts to the error: its steady lag is |v| tau = 7.2 mm/s x 0.2 s = 1.44 mm, outside the
     # 1 mm tolerance, so on this needle it waits in GRASP until the timeout (the MPC closes: tests above).
     task = make_moving_task(psm, law="dls", motion_timeout_s=3.0, moving_grasp_timeout_s=60.0)
-    outs = run_until(task, psm, moving_script(psm), 20.0)
+    outs = run(task, psm, moving_script(psm), 20.0)
     assert task.state is TaskState.FAILED
     assert "timeout in grasp" in task.transitions[-1].reason
     t_grasp = next(tr.t for tr in task.transitions if tr.target is TaskState.GRASP)
@@ -150,7 +141,7 @@ def test_dls_lags_the_moving_grasp_by_v_tau_and_never_closes(psm: PSM) -> None:
 
 def test_a_grasp_not_closed_in_time_is_abandoned_and_planned_again(psm: PSM) -> None:
     task = make_moving_task(psm, moving_close_tolerance_m=1e-5, moving_grasp_timeout_s=1.0, follow_timeout_s=60.0)
-    run_until(task, psm, moving_script(psm), 6.0)
+    run(task, psm, moving_script(psm), 6.0)
     visits = states(task)
     assert visits[:5] == ["follow", "plan", "pregrasp", "grasp", "follow"]
     assert "not within the closing tolerance in 1 s" in task.transitions[4].reason
@@ -172,7 +163,7 @@ def test_a_jumping_estimate_is_not_followed_and_ends_the_approach(psm: PSM) -> N
         return est
 
     task = make_moving_task(psm, moving_grasp_timeout_s=60.0, moving_close_tolerance_m=1e-5)
-    outs = run_until(task, psm, script, 4.0)
+    outs = run(task, psm, script, 4.0)
     back = next(tr for tr in task.transitions if tr.source is TaskState.GRASP)
     assert back.target is TaskState.FOLLOW
     # 10 mm, plus the needle's own motion since the last goal servoed on (7.2 mm/s for 0.5 s at most)
