@@ -127,7 +127,8 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
         self._last_measured: NeedleEstimate | None = None  # newest valid estimate with status TRACKING
         self._q_lift: NDArray[np.float64] | None = None
         self.latency = StreamLatency(self.cfg.latency_window_frames)  # measured when `latency_aware`
-        self._qdd = np.zeros(psm.n_joints)  # the setpoint's acceleration: a moving grasp's lift starts from it
+        self._qdd = np.zeros(psm.n_joints)  # the setpoint's acceleration: a path started in motion starts from it
+        self._qd_is_mean = False  # `_qd` is a period's mean (servo, hold), not an instantaneous velocity
         self._close_profile: JointTrajectory | None = None  # the jaw's checked close (grasp_moving)
         self._moving_init()
 
@@ -146,11 +147,11 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
         self._t_state = t
 
     def _setpoint7(self) -> JointState:
-        # The paper's protocol starts every path from rest (the arm holds first); a moving grasp's lift starts
-        # from the servo's motion, with its acceleration, so the stream's jerk stays bounded.
-        if self.cfg.grasp_moving:
-            return self._setpoint_state(self._qdd)
-        return JointState(np.append(self._q, self._jaw), np.append(self._qd, 0.0), np.zeros(7))
+        # A path starts from the setpoint as it is: at rest (the usual case: the arm holds first) with no
+        # acceleration, else with the acceleration it has, so that the stream's acceleration is continuous
+        # (a path started at 0 while a jerk-limited hold was still braking was a 10x jerk spike).
+        moving = bool(np.any(self._qd))
+        return self._setpoint_state(self._qdd if moving else np.zeros(self.psm.n_joints))
 
     def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float, what: str,
                           min_duration_s: float = 0.0) -> bool:
@@ -180,6 +181,7 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
         s = traj.at_time(max(local, 0.0))
         self._q, self._qd, self._jaw = s.q[:6].copy(), s.qd[:6].copy(), float(s.q[6])
         self._qdd = s.qdd[:6].copy()
+        self._qd_is_mean = False  # Ruckig's velocity is the instantaneous one
         return local >= traj.duration
 
     def _valid(self, t: float, est: NeedleEstimate | None) -> bool:
@@ -203,7 +205,7 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
     def _servo(self, target: ServoTarget) -> None:
         cmd = self.controller.step(target)
         self._qdd = (cmd.qd - self._qd) / self.dt
-        self._q, self._qd = cmd.q, cmd.qd
+        self._q, self._qd, self._qd_is_mean = cmd.q, cmd.qd, True
 
     def _follow_target(self, target_rc: NDArray[np.float64], est: NeedleEstimate | None) -> ServoTarget:
         """FOLLOW's goal; with `predict_target`, moving with the followed point's filtered velocity (the
@@ -225,7 +227,7 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
         """Brake to rest and stay there (no target is extrapolated)."""
         cmd = self.controller.brake()
         self._qdd = (cmd.qd - self._qd) / self.dt
-        self._q, self._qd = cmd.q, cmd.qd
+        self._q, self._qd, self._qd_is_mean = cmd.q, cmd.qd, True
 
     def _start_close(self, t: float, reason: str) -> None:
         """A moving grasp: the jaws start the close profile checked at PLAN; the arm keeps tracking."""

@@ -69,6 +69,7 @@ class MovingGrasp:
     _plan: GraspPlanLike | None
     _plan_needle: Array | None
     _t_state: float
+    _qd_is_mean: bool
 
     def _moving_init(self) -> None:
         self._T_needle_pregrasp: Array | None = None
@@ -285,4 +286,7 @@ class MovingGrasp:
         step in acceleration of at most 0.1 % of it."""
         a_max = self.psm.max_acceleration * _START_ACCEL_SHARE
         a = np.minimum(np.maximum(acceleration, -a_max), a_max)
-        return JointState(np.append(self._q, self._jaw), np.append(self._qd, 0.0), np.append(a, 0.0))
+        # A servo or hold setpoint's velocity is its period's mean, (q_k - q_{k-1}) / dt: the velocity at
+        # the setpoint itself is half a period's acceleration on (Ruckig's start state is instantaneous).
+        qd = self._qd + 0.5 * self.dt * a if self._qd_is_mean else self._qd
+        return JointState(np.append(self._q, self._jaw), np.append(qd, 0.0), np.append(a, 0.0))

@@ -132,3 +132,25 @@ def test_the_limited_command_never_needs_the_filters_velocity_trim(psm: PSM) -> 
         peak = max(peak, float(np.max(np.abs(out.qd) / v_max)))
     assert events == []
     assert peak == pytest.approx(1.0, abs=1e-3)  # it did reach the limit
+
+
+def test_a_path_after_a_jerk_limited_hold_keeps_the_stream_jerk_bounded(psm: PSM) -> None:
+    """The paper's protocol: FOLLOW, then PLAN holds (the jerk-limited brake) and the pre-grasp path starts
+    from the setpoint; the stream stays within the jerk limit across the hand-off, whether the brake has
+    finished or not."""
+    from servo.task import PickupTask, TaskConfig, TaskState
+    from tests.servo.test_task import EYE, FakePlanner, estimate
+
+    cfg = ServoConfig(control_rate_hz=500.0, mpc=MPCConfig(jerk_limit_scale=1.0))
+    task = PickupTask(psm, make_controller("mpc", cfg, psm), FakePlanner(psm), EYE, EYE,
+                      TaskConfig(still_hold_s=0.2))
+    task.start(0.0, psm.q_home)
+    centre = np.array([-0.01, 0.005, -0.14])
+    t, qs = 0.0, []
+    while t < 4.0 and task.state not in (TaskState.GRASP, TaskState.FAILED):
+        t += cfg.dt
+        # The needle moves for 0.3 s, then rests: PLAN comes while the arm is still following at speed.
+        c = centre + np.array([0.02, 0.0, 0.0]) * min(t, 0.3)
+        qs.append(task.step(t, estimate(t, c, still=t > 0.3)).q)
+    assert task.state is TaskState.GRASP
+    assert np.max(_third_difference(np.array(qs), cfg.dt) / psm.max_jerk) <= 1.0 + 1e-6
