@@ -68,6 +68,8 @@ from servo.task_types import (
 )
 from servo.types import ServoTarget
 
+_START_ACCEL_SHARE = 0.999  # a path's start acceleration within 0.1 % of the limit (`PickupTask._setpoint7`)
+
 
 class PickupTask(EndOfMoveCorrections, MovingGrasp):
     """The paper's protocol as a state machine (module docstring), stepped once per control tick.
@@ -147,11 +149,22 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
         self._t_state = t
 
     def _setpoint7(self) -> JointState:
-        # A path starts from the setpoint as it is: at rest (the usual case: the arm holds first) with no
-        # acceleration, else with the acceleration it has, so that the stream's acceleration is continuous
-        # (a path started at 0 while a jerk-limited hold was still braking was a 10x jerk spike).
-        moving = bool(np.any(self._qd))
-        return self._setpoint_state(self._qdd if moving else np.zeros(self.psm.n_joints))
+        """The setpoint (with the jaw) as a path's start state.
+
+        At rest (the usual case: the arm holds first) with no acceleration; in motion with the acceleration it
+        has, so that the stream's acceleration is continuous (a path started at 0 while a jerk-limited hold
+        was still braking was a 10x jerk spike). That acceleration is held to `_START_ACCEL_SHARE` of the
+        limit: the servo accelerates at up to the limit itself (the filter's bound, to round-off), where
+        Ruckig needs a start strictly inside. A servo or hold setpoint's velocity is its period's mean,
+        (q_k - q_{k-1}) / dt; the velocity at the setpoint itself is half a period's acceleration on."""
+        a = np.zeros(self.psm.n_joints)
+        qd = self._qd
+        if np.any(self._qd):
+            a_max = self.psm.max_acceleration * _START_ACCEL_SHARE
+            a = np.minimum(np.maximum(self._qdd, -a_max), a_max)
+            if self._qd_is_mean:
+                qd = self._qd + 0.5 * self.dt * a
+        return JointState(np.append(self._q, self._jaw), np.append(qd, 0.0), np.append(a, 0.0))
 
     def _start_trajectory(self, t: float, q_goal: NDArray[np.float64], jaw_goal: float, what: str,
                           min_duration_s: float = 0.0) -> bool:

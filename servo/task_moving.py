@@ -49,7 +49,6 @@ Array = NDArray[np.float64]
 # 0.12 s an estimate may be old by (max_estimate_age_s), so the capture time of the estimate "before the
 # lift" is always inside it.
 _TOOL_HISTORY_S = 3.0
-_START_ACCEL_SHARE = 0.999  # see MovingGrasp._setpoint_state
 
 
 class MovingGrasp:
@@ -69,7 +68,6 @@ class MovingGrasp:
     _plan: GraspPlanLike | None
     _plan_needle: Array | None
     _t_state: float
-    _qd_is_mean: bool
 
     def _moving_init(self) -> None:
         self._T_needle_pregrasp: Array | None = None
@@ -277,16 +275,3 @@ class MovingGrasp:
         # path from rest; a lift from motion would be the time-optimal 0.3 s one the tracker loses).
         at_rest = not np.any(self._qd)
         return at_rest and t - self._traj_t0 >= traj.duration + self.cfg.jaw_settle_s, mode
-
-    def _setpoint_state(self, acceleration: Array) -> JointState:
-        """The arm's setpoint (with the jaw) as a Ruckig start state, with this acceleration.
-
-        The servo's setpoints accelerate at up to the limit itself (the safety filter's bound, to round-off),
-        where Ruckig needs a start strictly inside: the start is held to `_START_ACCEL_SHARE` of the limit, a
-        step in acceleration of at most 0.1 % of it."""
-        a_max = self.psm.max_acceleration * _START_ACCEL_SHARE
-        a = np.minimum(np.maximum(acceleration, -a_max), a_max)
-        # A servo or hold setpoint's velocity is its period's mean, (q_k - q_{k-1}) / dt: the velocity at
-        # the setpoint itself is half a period's acceleration on (Ruckig's start state is instantaneous).
-        qd = self._qd + 0.5 * self.dt * a if self._qd_is_mean else self._qd
-        return JointState(np.append(self._q, self._jaw), np.append(qd, 0.0), np.append(a, 0.0))
