@@ -6,12 +6,17 @@ never hands the needle over in the same place twice), moves it about that pose w
 for ``wander_s`` (the paper's "needle moved by the assistant"), then holds it still until the task's
 VERIFY state, when it lets go (`release`): the lift then tests the PSM's own grasp.
 
+A hand-off (`grip_felt`, with the task's `grasp_moving`): a hand still moving the needle stops the moment
+it feels the PSM's jaws grip it, as a human's does, and holds still until it lets go. The harness gives it
+the ground truth's grip (both blades touching the needle): here the ground truth plays the human.
+
 With ``start_offsets_ws_m`` the start pose of trial k is also moved by offsets[k % len] (ws axes): chosen
 poses where the servo's limits bind (configs/limits_edge.yaml); empty keeps the random spread alone.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated
 
 import numpy as np
@@ -74,8 +79,9 @@ class AssistantScript:
     `update` does nothing)."""
 
     def __init__(self, grasper: AssistantGrasper, cfg: AssistantConfig, T_world_needle_start: Array,
-                 wander_seed: int) -> None:
+                 wander_seed: int, grip_felt: Callable[[], bool] | None = None) -> None:
         self._g = grasper
+        self._grip_felt = grip_felt  # None: the hand never feels a grip (the paper's protocol)
         self._cfg = cfg
         self._T_start = T_world_needle_start
         self._seed = wander_seed
@@ -95,6 +101,9 @@ class AssistantScript:
     def update(self, t: float) -> None:
         if self._phase == "released":
             return
+        if self._grip_felt is not None and self._phase in ("present", "wander") and self._grip_felt():
+            self.feel_grasp(t)
+            return
         if self._phase == "present" and t >= self._t_phase + self._cfg.present_s:
             self._begin_wander(t)
         elif self._phase == "wander" and t >= self._t_phase + self._cfg.wander_s:
@@ -102,8 +111,8 @@ class AssistantScript:
             self._phase, self.t_still = "still", t
 
     def feel_grasp(self, t: float) -> None:
-        """The PSM's jaws have closed on the needle: a hand moving it stops, as a human's does in a hand-off
-        (it feels the pull), and holds still until `release`. A still or released hand is left as it is."""
+        """The PSM's jaws grip the needle: a hand moving it stops, as a human's does in a hand-off (it feels
+        the grip), and holds still until `release`. A still or released hand is left as it is."""
         if self._phase in ("present", "wander"):
             self._g.hold_still()
             self._phase, self.t_still = "still", t

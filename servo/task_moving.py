@@ -15,8 +15,9 @@ docs/moving-grasp.md). On with `TaskConfig.grasp_moving`; off, the paper's proto
 - A goal that jumps more than `moving_jump_m` / `_rad` from the last one servoed on is not followed (the
   arm holds); after `moving_implausible_s` of such goals, or `moving_grasp_timeout_s` in GRASP without
   closing, the approach is abandoned: back to FOLLOW, which plans again.
-- CLOSE: the jaws follow the checked close profile while the arm keeps tracking the grasp; once closed,
-  the arm brakes to rest and holds for `jaw_settle_s`; then VERIFY's lift, as in the paper's protocol
+- CLOSE: the jaws follow the checked close profile while the arm keeps tracking the grasp; once the
+  commanded jaw reaches `moving_grip_jaw_rad` (the jaws at the wire), the arm brakes to rest and holds,
+  and the jaw closes on, settling for `jaw_settle_s`; then VERIFY's lift, as in the paper's protocol
   (Ruckig starts from the setpoint's velocity and acceleration, ~0 by then). The rise is measured against
   the tool's own motion between the two estimates.
 
@@ -257,15 +258,17 @@ class MovingGrasp:
 
     def _moving_close(self, t: float, est: NeedleEstimate | None) -> tuple[bool, str]:
         """One CLOSE tick: while the jaw follows the close profile the arm keeps tracking the grasp; once
-        the jaw has closed the arm brakes to rest and holds (the needle is in the jaws: its estimate, seen
-        round them, is no longer independent of the tool, and in the first sim trials tracking it on
-        dragged the needle out of the jaws). True when the jaw has closed and settled; the mode streamed."""
+        the commanded jaw reaches `moving_grip_jaw_rad` (the jaws at the wire) the arm brakes to rest and
+        holds. From there on the needle is gripped: its estimate, seen round the jaws, is no longer
+        independent of the tool, and tracking it on pulled the needle along the jaws or out of them, against
+        the assistant's hand (TaskConfig). True when the jaw has closed and settled; the mode streamed."""
         traj = require(self._traj, "the close profile")
         local = min(t - self._traj_t0, traj.duration)
         self._jaw = float(traj.at_time(max(local, 0.0)).q[6])
         T_goal, target = (None, None) if est is None else self._moving_goal(
             est, require(self._T_needle_grasp, "a moving plan"))
-        if T_goal is None or target is None or local >= traj.duration or not self._plausible(t, T_goal):
+        if (T_goal is None or target is None or self._jaw <= self.cfg.moving_grip_jaw_rad
+                or not self._plausible(t, T_goal)):
             self._hold()
             mode = "hold"
         else:

@@ -123,6 +123,12 @@ class TaskConfig:
     # from the last goal servoed on is not followed; after `moving_implausible_s` (0.5 s: ~12 frames) of them,
     # or `moving_grasp_timeout_s` (3 s: the issue's time-to-grasp budget) in GRASP without closing, the
     # approach is abandoned and planned again from FOLLOW.
+    # In CLOSE the arm tracks the grasp only while the commanded jaw is wider than `moving_grip_jaw_rad`
+    # (0.16 rad: where the jaws' gap at the grasp's 5 mm depth is the 0.8 mm wire, 2 atan(0.4 / 5);
+    # configs/needle.yaml), then brakes to rest and holds. In the 40-trial sim run the arm kept tracking the
+    # estimate seen round the closing jaws after they had touched the needle: the arm and the hand then pulled
+    # the gripped needle 5 mm along the jaws, or out of them (12 of 40 MPC grasps dropped at the lift).
+    moving_grip_jaw_rad: Float = Field(0.16, ge=-0.698, le=1.396)
     grasp_moving: Bool = False
     moving_jump_m: Float = Field(0.003, ge=1e-4, le=0.05)
     moving_jump_rad: Float = Field(0.1745, ge=1e-3, le=3.2)

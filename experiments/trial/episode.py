@@ -113,8 +113,6 @@ class Episode:
         # A correction refused as implausible withholds the estimate: the task holds (docs/tool-feedback.md).
         out = self.task.step(t, None if self.tool is not None and self.tool.refused else self.estimate)
         state = self.task.state
-        if self.task.cfg.grasp_moving and state is TaskState.CLOSE and out.jaw <= self.task.cfg.jaw_closed_rad:
-            self.assistant.feel_grasp(t)  # the moving hand stops once the jaws have closed (a hand-off)
         if state is not self._state:
             if state is TaskState.VERIFY:
                 self.assistant.release(t)  # the lift must test the PSM's grasp, not the assistant's

@@ -108,7 +108,9 @@ def run_trial(setup: TrialSetup, cfg: TrialConfig, index: int, controller: str,
 
     rng = np.random.default_rng([cfg.seed, index])
     T_start = start_pose(gt.T_world_needle(), gt.T_world_ws[:3, :3], cfg.assistant, rng, index)
-    assistant = AssistantScript(world.grasper, cfg.assistant, T_start, int(rng.integers(2**31)))
+    # A hand-off (grasp_moving): the moving hand stops when it feels the jaws grip, both blades on the needle.
+    grip_felt = (lambda: min(gt.jaw_needle_contacts()) > 0) if cfg.task.grasp_moving else None
+    assistant = AssistantScript(world.grasper, cfg.assistant, T_start, int(rng.integers(2**31)), grip_felt)
 
     scorer = GroundTruthScorer(gt, plans, world.params.jaw.length, cfg.scoring)
     trace = TrialTrace(gt, psm, cal.T_rc_ws)

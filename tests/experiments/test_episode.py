@@ -122,9 +122,6 @@ class Assistant:
     def release(self, t: float) -> None:
         self.events.append(("assistant.release", t))
 
-    def feel_grasp(self, t: float) -> None:
-        self.events.append(("assistant.feel_grasp", t))
-
 
 class Recorder(EpisodeObserver):
     def __init__(self, events: list[tuple[Any, ...]]) -> None:
@@ -212,20 +209,28 @@ def test_an_exception_in_a_step_ends_the_episode_with_its_error() -> None:
     assert len(p.arm.q) == FRAME_EVERY_TICKS  # the ticks before the failing frame
 
 
-@pytest.mark.parametrize("moving", [False, True])
-def test_a_moving_hand_stops_once_the_jaws_have_closed_and_only_then(moving: bool) -> None:
-    """With task.grasp_moving the hand feels the grasp when the commanded jaw reaches its closed angle in
-    CLOSE (a hand-off), before it lets go at VERIFY; in the paper's protocol the hand is never told."""
-    ep, p = _episode({2: TaskState.CLOSE, 4: TaskState.VERIFY, 6: TaskState.DONE},
-                     config=TaskConfig(grasp_moving=moving))
-    ep.run()
-    felt = [e for e in p.events if e[0] == "assistant.feel_grasp"]
-    if not moving:
-        assert felt == []
-        return
-    assert [e[1] for e in felt] == pytest.approx([2 * PERIOD_S, 3 * PERIOD_S])  # the two CLOSE ticks
-    released = next(e[1] for e in p.events if e[0] == "assistant.release")
-    assert released > felt[-1][1]
+def test_a_moving_hand_stops_when_it_feels_the_grip_and_only_then() -> None:
+    """A hand-off: the wandering hand stops on the tick it feels the jaws grip the needle, not before; with
+    no grip to feel (the paper's protocol) it wanders to its end."""
+    gripped = {"now": False}
+    g = Grasper()
+    a = AssistantScript(g, AssistantConfig(wander_s=60.0), np.eye(4), 7,  # type: ignore[arg-type]
+                        grip_felt=lambda: gripped["now"])
+    a.start(0.0)
+    a.update(1.0)
+    assert g.calls == ["wander"]
+    assert a.t_still is None
+    gripped["now"] = True
+    a.update(1.5)
+    a.update(2.0)  # already still: nothing more
+    assert g.calls == ["wander", "hold_still"]
+    assert a.t_still == 1.5
+    g2 = Grasper()
+    b = AssistantScript(g2, AssistantConfig(wander_s=60.0), np.eye(4), 7)  # type: ignore[arg-type]
+    b.start(0.0)
+    b.update(1.5)
+    assert g2.calls == ["wander"]
+    assert b.t_still is None
 
 
 def test_feel_grasp_stops_a_wandering_hand_and_leaves_a_still_one() -> None:

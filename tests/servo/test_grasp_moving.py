@@ -26,15 +26,20 @@ def moving_estimate(t: float, centre: np.ndarray, velocity: np.ndarray) -> Needl
 
 
 def moving_script(psm: PSM):
-    """The needle moves at V_NEEDLE_RC until the jaws have closed; then it moves with the tip (held)."""
+    """The needle moves at V_NEEDLE_RC until the jaws grip it (the commanded jaw at the grip angle in CLOSE):
+    then the hand stops (a hand-off), and from VERIFY on the needle moves with the tip (held)."""
     held: dict[str, np.ndarray] = {}
 
     def script(t: float, task: PickupTask) -> NeedleEstimate:
         if task.state in (TaskState.VERIFY, TaskState.RETURN, TaskState.DONE):
             tip = psm.fk(task._q)[:3, 3]
             if "offset" not in held:
-                held["offset"] = CENTRE_RC + V_NEEDLE_RC * t - tip
+                held["offset"] = held["stopped"] - tip
             return moving_estimate(t, tip + held["offset"], np.zeros(3))
+        if "stopped" in held:
+            return moving_estimate(t, held["stopped"], np.zeros(3))
+        if task.state is TaskState.CLOSE and task._jaw <= task.cfg.moving_grip_jaw_rad:
+            held["stopped"] = CENTRE_RC + V_NEEDLE_RC * t
         return moving_estimate(t, CENTRE_RC + V_NEEDLE_RC * t, V_NEEDLE_RC)
 
     return script
@@ -76,15 +81,32 @@ def test_the_jaws_close_inside_the_tolerance_and_on_the_needle(psm: PSM, mpc_run
     dp, dr = task.moving_close_error
     assert dp <= c.moving_capture_tolerance_m
     assert dr <= c.moving_capture_tolerance_rad
-    # The true grasp pose when the jaw reached its closed angle: the planned grasp (the needle centre in the
-    # home orientation, FakePlanner) carried by the needle, against the streamed setpoint then.
+    # The true grasp pose when the jaws reached the wire (the grip angle): the planned grasp (the needle
+    # centre in the home orientation, FakePlanner) carried by the needle, against the streamed setpoint then.
     t_close = next(tr.t for tr in task.transitions if tr.target is TaskState.CLOSE)
-    closed = next(o for o in outs if o.t > t_close and o.jaw <= c.jaw_closed_rad + 1e-9)
-    T_tip = psm.fk(closed.q)
-    goal = CENTRE_RC + V_NEEDLE_RC * closed.t
+    gripped = next(o for o in outs if o.t > t_close and o.jaw <= c.moving_grip_jaw_rad)
+    T_tip = psm.fk(gripped.q)
+    goal = CENTRE_RC + V_NEEDLE_RC * gripped.t
     assert np.linalg.norm(T_tip[:3, 3] - goal) <= c.moving_close_tolerance_m
     R_home = psm.fk(psm.q_home)[:3, :3]
     assert rotation_angle(T_tip[:3, :3].T @ R_home) <= c.moving_close_tolerance_rad
+
+
+def test_the_arm_tracks_while_the_jaws_close_and_holds_once_they_reach_the_wire(psm: PSM, mpc_run) -> None:
+    """In CLOSE the arm servoes on the grasp while the commanded jaw is wider than the grip angle; from it on
+    it holds (brakes to rest), so it never pulls a gripped needle against the hand; VERIFY lifts from rest."""
+    task, outs = mpc_run
+    closing = [o for o in outs if o.state is TaskState.CLOSE]
+    grip = task.cfg.moving_grip_jaw_rad
+    assert {o.mode for o in closing if o.jaw > grip} == {"servo"}
+    after = [o for o in closing if o.jaw <= grip]
+    assert after
+    assert {o.mode for o in after} == {"hold"}
+    q = np.array([o.q for o in after])
+    assert np.array_equal(q[-1], q[-2])  # at rest before the lift
+    rest = np.flatnonzero(np.all(np.diff(q, axis=0) == 0.0, axis=1))
+    assert rest.size
+    assert np.all(np.diff(rest) == 1)
 
 
 def test_the_jaws_never_close_outside_the_tolerance(psm: PSM) -> None:
