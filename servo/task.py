@@ -279,10 +279,13 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
 
         if s is TaskState.FOLLOW:
             if not valid:
-                mode = "hold"
-                self._hold()
+                mode = self._moving_follow_lost() if self.cfg.grasp_moving else "hold"
+                if not self.cfg.grasp_moving:
+                    self._hold()
                 self._still_since = None
             else:
+                if self.cfg.grasp_moving:
+                    self._moving_follow_seen()
                 self._follow(require(estimate, "an estimate"))
                 mode = "servo"
                 tracking = estimate is not None and estimate.status is TrackStatus.TRACKING

@@ -195,3 +195,49 @@ def test_a_jumping_estimate_is_not_followed_and_ends_the_approach(psm: PSM) -> N
     held = [o for o in outs if jump["t"] + 0.01 <= o.t < back.t]
     assert held
     assert all(o.mode == "hold" for o in held)
+
+
+def _lost_in_grasp_script(psm: PSM, lost_s: float):
+    """The moving needle, not seen (None) for `lost_s` from 0.2 s into the first GRASP (the open jaws over
+    it, say), then seen again."""
+    base = moving_script(psm)
+    lost: dict[str, float] = {}
+
+    def script(t: float, task: PickupTask) -> NeedleEstimate | None:
+        if task.state is TaskState.GRASP:
+            lost.setdefault("t", t + 0.2)
+        if "t" in lost and lost["t"] <= t < lost["t"] + lost_s:
+            return None
+        return base(t, task)
+
+    return script, lost
+
+
+def test_a_needle_lost_in_the_approach_abandons_it_and_the_tool_backs_off_along_the_shaft(psm: PSM) -> None:
+    """No valid estimate for `moving_implausible_s` in GRASP abandons the approach; FOLLOW, still without one,
+    backs the tip off by `moving_retreat_m` along the shaft (toward the RCM, the /rc origin) instead of
+    holding over the needle; seen again, it plans only after `moving_track_s` of tracking."""
+    script, lost = _lost_in_grasp_script(psm, lost_s=2.0)
+    task = make_moving_task(psm, moving_grasp_timeout_s=60.0, moving_close_tolerance_m=1e-5, follow_timeout_s=60.0)
+    outs = run(task, psm, script, 5.0)
+    back = next(tr for tr in task.transitions if tr.source is TaskState.GRASP)
+    assert back.target is TaskState.FOLLOW
+    assert "no valid estimate of the needle for 0.5 s" in back.reason
+    assert back.t == pytest.approx(lost["t"] + task.cfg.moving_implausible_s, abs=2 * DT)
+    p_lost = psm.fk(next(o.q for o in outs if o.t >= back.t))[:3, 3]
+    p_end = psm.fk(next(o.q for o in outs if o.t >= lost["t"] + 1.9))[:3, 3]  # 1.4 s of retreat: settled
+    # Along the shaft: the tip moved toward the RCM by the retreat, and stayed on the same line.
+    assert np.linalg.norm(p_lost) - np.linalg.norm(p_end) == pytest.approx(task.cfg.moving_retreat_m, abs=2e-4)
+    assert np.linalg.norm(np.cross(p_lost / np.linalg.norm(p_lost), p_end / np.linalg.norm(p_end))) < 1e-2
+    seen = lost["t"] + 2.0
+    replan = next(tr for tr in task.transitions if tr.target is TaskState.PLAN and tr.t > back.t)
+    assert replan.t >= seen + task.cfg.moving_track_s - DT
+
+
+def test_without_an_abandoned_approach_a_lost_needle_is_held_not_backed_off(psm: PSM) -> None:
+    """FOLLOW from the start, no needle seen yet: the arm holds where it is (the retreat is only for an
+    approach that lost the needle under the jaws)."""
+    task = make_moving_task(psm)
+    outs = run(task, psm, lambda t, task: None, 0.5)
+    assert {o.mode for o in outs} == {"hold"}
+    np.testing.assert_array_equal(outs[-1].q, psm.q_home)
