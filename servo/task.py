@@ -279,13 +279,10 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
 
         if s is TaskState.FOLLOW:
             if not valid:
-                mode = self._moving_follow_lost() if self.cfg.grasp_moving else "hold"
-                if not self.cfg.grasp_moving:
-                    self._hold()
+                mode = "hold"
+                self._hold()
                 self._still_since = None
             else:
-                if self.cfg.grasp_moving:
-                    self._moving_follow_seen()
                 self._follow(require(estimate, "an estimate"))
                 mode = "servo"
                 tracking = estimate is not None and estimate.status is TrackStatus.TRACKING

@@ -13,10 +13,8 @@ docs/moving-grasp.md). On with `TaskConfig.grasp_moving`; off, the paper's proto
   of the closing time: a straight line fitted to the error over the last `moving_fit_window_s` (the
   relative pose's constant-velocity prediction), evaluated now and then.
 - A goal that jumps more than `moving_jump_m` / `_rad` from the last one servoed on is not followed (the
-  arm holds); after `moving_implausible_s` of such goals or of no valid estimate, or `moving_grasp_timeout_s`
-  in GRASP without closing, the approach is abandoned: back to FOLLOW, which backs the tip off along the
-  shaft by `moving_retreat_m` while it has no valid estimate, and plans again after `moving_track_s` of
-  tracking.
+  arm holds); after `moving_implausible_s` of such goals, or `moving_grasp_timeout_s` in GRASP without
+  closing, the approach is abandoned: back to FOLLOW, which plans again.
 - CLOSE: the jaws follow the checked close profile while the arm keeps tracking the grasp; once the
   commanded jaw reaches `moving_grip_jaw_rad` (the jaws at the wire), the arm brakes to rest and holds,
   and the jaw closes on, settling for `jaw_settle_s`; then VERIFY's lift, as in the paper's protocol
@@ -81,9 +79,6 @@ class MovingGrasp:
         self._accepted_goal: Array | None = None  # the last goal servoed on (`_plausible`)
         self._rejected_since: float | None = None
         self._jump = (0.0, 0.0)
-        self._lost = False  # the approach's goal was rejected for want of a valid estimate, not a jump
-        self._retreat_armed = False  # an approach was abandoned: FOLLOW retreats while it sees no needle
-        self._retreat_rc: Array | None = None  # the retreat point [m] in /rc, set when the needle was lost
         self._open_profile: JointTrajectory | None = None
         self._open_t0 = 0.0
         self.moving_close_error: tuple[float, float] | None = None  # predicted (m, rad) when the jaws closed
@@ -112,7 +107,6 @@ class MovingGrasp:
         self._T_needle_pregrasp = T_needle_rc @ self.psm.fk(np.asarray(plan.q_pregrasp))
         self._T_needle_grasp = T_needle_rc @ self.psm.fk(np.asarray(plan.q))
         self._accepted_goal, self._rejected_since = None, None
-        self._retreat_armed, self._retreat_rc = False, None
 
     def _moving_goal(self, est: NeedleEstimate, T_needle_goal: Array) -> tuple[Array, ServoTarget]:
         """The goal pose in /rc on this estimate, and the servo target moving with it."""
@@ -182,7 +176,7 @@ class MovingGrasp:
             jump_rad = rotation_angle(last[:3, :3].T @ T_rc_goal[:3, :3])
             if jump_m > c.moving_jump_m or jump_rad > c.moving_jump_rad:
                 self._rejected_since = t if self._rejected_since is None else self._rejected_since
-                self._jump, self._lost = (jump_m, jump_rad), False
+                self._jump = (jump_m, jump_rad)
                 return False
         self._accepted_goal, self._rejected_since = T_rc_goal, None
         return True
@@ -194,47 +188,23 @@ class MovingGrasp:
         why = ""
         if self._rejected_since is not None and t - self._rejected_since >= c.moving_implausible_s:
             jump_m, jump_rad = self._jump
-            why = (f"no valid estimate of the needle for {c.moving_implausible_s:g} s" if self._lost else
-                   f"the needle's estimate jumped {jump_m * 1e3:.1f} mm, {math.degrees(jump_rad):.1f} deg from the "
+            why = (f"the needle's estimate jumped {jump_m * 1e3:.1f} mm, {math.degrees(jump_rad):.1f} deg from the "
                    f"goal servoed on, for {c.moving_implausible_s:g} s")
         elif self.state is TaskState.GRASP and t - self._t_state >= c.moving_grasp_timeout_s:  # type: ignore[attr-defined]
             why = f"not within the closing tolerance in {c.moving_grasp_timeout_s:g} s"
         if not why:
             return False
         self._accepted_goal, self._rejected_since = None, None
-        # Plan again only from a clean view: tracked for moving_track_s after the abandon, the tool backed
-        # off first if the needle is not seen (`_moving_follow_lost`).
-        self._tracking_since, self._retreat_armed, self._retreat_rc = None, True, None
         self._go(t, TaskState.FOLLOW, f"moving grasp abandoned: {why}; planning again")
         return True
-
-    def _moving_follow_lost(self) -> str:
-        """FOLLOW without a valid estimate after an abandoned approach: the tip backs off along the shaft
-        (toward the RCM, the /rc origin) by `moving_retreat_m` from where the needle was lost, so the open
-        jaws stop hiding it; no needle pose is extrapolated. Otherwise, or with no retreat set, the arm
-        holds. The mode streamed."""
-        if not self._retreat_armed or self.cfg.moving_retreat_m <= 0.0:
-            self._hold()
-            return "hold"
-        if self._retreat_rc is None:
-            p = self.psm.fk(self._q)[:3, 3]
-            self._retreat_rc = p * (1.0 - self.cfg.moving_retreat_m / float(np.linalg.norm(p)))
-        self._servo(ServoTarget.position(self._retreat_rc))
-        return "servo"
-
-    def _moving_follow_seen(self) -> None:
-        """FOLLOW has a valid estimate again: a later loss retreats from wherever the tip is then."""
-        self._retreat_rc = None
 
     def _moving_approach(self, t: float, est: NeedleEstimate | None, closing_s: float) -> str:
         """One PREGRASP or GRASP tick on the moving needle; the mode streamed ('servo' or 'hold')."""
         if self._abandoned(t):
             self._hold()
             return "hold"
-        if est is None:  # no valid estimate: brake, never extrapolate (the module docstring of servo.task)
-            self._rejected_since = t if self._rejected_since is None else self._rejected_since
-            self._lost = True
-            self._hold()
+        if est is None:
+            self._hold()  # no valid estimate: brake, never extrapolate (the module docstring of servo.task)
             return "hold"
         c = self.cfg
         if self.state is TaskState.PREGRASP:  # type: ignore[attr-defined]

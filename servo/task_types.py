@@ -129,13 +129,6 @@ class TaskConfig:
     # estimate seen round the closing jaws after they had touched the needle: the arm and the hand then pulled
     # the gripped needle 5 mm along the jaws, or out of them (12 of 40 MPC grasps dropped at the lift).
     moving_grip_jaw_rad: Float = Field(0.16, ge=-0.698, le=1.396)
-    # No valid estimate for `moving_implausible_s` in PREGRASP or GRASP abandons the approach too; FOLLOW then
-    # backs the tip off along the shaft, toward the RCM, by `moving_retreat_m` (15 mm: the pre-grasp's
-    # stand-off) while it has no valid estimate, instead of holding with the open jaws over the needle, and
-    # plans again only after `moving_track_s` of tracking from there. In the 40-trial sim run the tracker
-    # could not re-initialise under the jaws (200-350 failed initialisations in a trial) and the approach
-    # timed out, or was planned again at once from the same occluded view and abandoned again (up to 11 times).
-    moving_retreat_m: Float = Field(0.015, ge=0.0, le=0.05)
     grasp_moving: Bool = False
     moving_jump_m: Float = Field(0.003, ge=1e-4, le=0.05)
     moving_jump_rad: Float = Field(0.1745, ge=1e-3, le=3.2)
