@@ -255,6 +255,7 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
         self._qd = np.zeros(self.psm.n_joints)
         self._jaw = float(jaw_measured)
         self.controller.reset(self._q)
+        self._home_tip_rc, self._lost_since = self.psm.fk(self._q)[:3, 3].copy(), None
         self.latency = StreamLatency(self.cfg.latency_window_frames)  # a new run: a new stream
         self.transitions.clear()
         self.state = TaskState.HOME
@@ -279,10 +280,14 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
 
         if s is TaskState.FOLLOW:
             if not valid:
-                mode = "hold"
-                self._hold()
+                if self.cfg.grasp_moving:
+                    mode = self._moving_follow_lost(t)
+                else:
+                    mode = "hold"
+                    self._hold()
                 self._still_since = None
             else:
+                self._lost_since = None
                 self._follow(require(estimate, "an estimate"))
                 mode = "servo"
                 tracking = estimate is not None and estimate.status is TrackStatus.TRACKING
@@ -377,7 +382,8 @@ class PickupTask(EndOfMoveCorrections, MovingGrasp):
             mode = "idle"
         if self.cfg.grasp_moving:
             self._record_tool(t)
-        return TaskOutput(t=t, state=self.state, q=self._q.copy(), jaw=self._jaw, mode=mode)
+        return TaskOutput(t=t, state=self.state, q=self._q.copy(), jaw=self._jaw, mode=mode,
+                          reacquire=self._take_reacquire())
 
     def _plan_result(self, t: float, est: NeedleEstimate) -> GraspPlanLike | PlannerError | None:
         """The planner runs on the first PLAN tick's estimate; its plan (or error) is returned once

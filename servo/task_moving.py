@@ -14,7 +14,11 @@ docs/moving-grasp.md). On with `TaskConfig.grasp_moving`; off, the paper's proto
   relative pose's constant-velocity prediction), evaluated now and then.
 - A goal that jumps more than `moving_jump_m` / `_rad` from the last one servoed on is not followed (the
   arm holds); after `moving_implausible_s` of such goals, or `moving_grasp_timeout_s` in GRASP without
-  closing, the approach is abandoned: back to FOLLOW, which plans again.
+  closing, the approach is abandoned: back to FOLLOW, which plans again. After a jump it plans only on
+  `moving_track_s` of fresh tracking, and asks the estimator to start over (`TaskOutput.reacquire`, with
+  `moving_reacquire_on_jump`).
+- FOLLOW without a valid estimate for `moving_lost_home_s` servoes the tip back to where the trial
+  started, the view from which the needle was first found, until the needle is seen again.
 - CLOSE: the jaws follow the checked close profile while the arm keeps tracking the grasp; once the
   commanded jaw reaches `moving_grip_jaw_rad` (the jaws at the wire), the arm brakes to rest and holds,
   and the jaw closes on, settling for `jaw_settle_s`; then VERIFY's lift, as in the paper's protocol
@@ -79,6 +83,9 @@ class MovingGrasp:
         self._accepted_goal: Array | None = None  # the last goal servoed on (`_plausible`)
         self._rejected_since: float | None = None
         self._jump = (0.0, 0.0)
+        self._reacquire = False  # ask the estimator to start over (read once by `_take_reacquire`)
+        self._lost_since: float | None = None  # FOLLOW without a valid estimate since [s]
+        self._home_tip_rc: Array | None = None  # the tip where the trial started [m] in /rc
         self._open_profile: JointTrajectory | None = None
         self._open_t0 = 0.0
         self.moving_close_error: tuple[float, float] | None = None  # predicted (m, rad) when the jaws closed
@@ -194,9 +201,30 @@ class MovingGrasp:
             why = f"not within the closing tolerance in {c.moving_grasp_timeout_s:g} s"
         if not why:
             return False
+        if self._rejected_since is not None:
+            # The estimate jumped: plan again on fresh tracking only (the time tracked before the jump vouches
+            # for nothing), from a fresh search with `moving_reacquire_on_jump`. An approach that merely timed
+            # out is planned again at once, from where the tool is.
+            self._tracking_since, self._reacquire = None, c.moving_reacquire_on_jump
         self._accepted_goal, self._rejected_since = None, None
         self._go(t, TaskState.FOLLOW, f"moving grasp abandoned: {why}; planning again")
         return True
+
+    def _take_reacquire(self) -> bool:
+        """Whether the estimator should start over (`TaskOutput.reacquire`); True at most once per request."""
+        asked, self._reacquire = self._reacquire, False
+        return asked
+
+    def _moving_follow_lost(self, t: float) -> str:
+        """FOLLOW without a valid estimate: hold, and after `moving_lost_home_s` servo the tip back to where
+        the trial started (no needle pose is extrapolated). The mode streamed."""
+        self._lost_since = t if self._lost_since is None else self._lost_since
+        wait_s = self.cfg.moving_lost_home_s
+        if wait_s is None or t - self._lost_since < wait_s:
+            self._hold()
+            return "hold"
+        self._servo(ServoTarget.position(require(self._home_tip_rc, "the tip at the trial's start")))
+        return "servo"
 
     def _moving_approach(self, t: float, est: NeedleEstimate | None, closing_s: float) -> str:
         """One PREGRASP or GRASP tick on the moving needle; the mode streamed ('servo' or 'hold')."""

@@ -129,6 +129,18 @@ class TaskConfig:
     # estimate seen round the closing jaws after they had touched the needle: the arm and the hand then pulled
     # the gripped needle 5 mm along the jaws, or out of them (12 of 40 MPC grasps dropped at the lift).
     moving_grip_jaw_rad: Float = Field(0.16, ge=-0.698, le=1.396)
+    # Recovering a lost or confused estimate (docs/moving-grasp.md#recovering-the-estimate). In the 40-trial
+    # sim run at commit 1687075 an approach abandoned on a jump was planned again on the very tick, on the
+    # jumped estimate (its tracking time ran on), and abandoned again, up to 11 times; and a FOLLOW without a
+    # valid estimate held where the estimate had vanished, often with the shaft between the needle and the
+    # endoscope, for the rest of the trial (~350 failed initialisations). Now an approach abandoned because
+    # the estimate jumped plans again only after `moving_track_s` of fresh tracking, and with
+    # `moving_reacquire_on_jump` it asks the estimator to start over (a full-image search, no
+    # prior: neither the track before the jump nor after it is trusted); and FOLLOW without a valid estimate
+    # for `moving_lost_home_s` (1 s: 25 frames at 25 Hz) servoes the tip back to where the trial started, the
+    # view from which the needle was first found (None: hold, as before).
+    moving_reacquire_on_jump: Bool = True
+    moving_lost_home_s: Float | None = Field(1.0, ge=0.0, le=60.0)
     grasp_moving: Bool = False
     moving_jump_m: Float = Field(0.003, ge=1e-4, le=0.05)
     moving_jump_rad: Float = Field(0.1745, ge=1e-3, le=3.2)
@@ -174,3 +186,6 @@ class TaskOutput:
     q: NDArray[np.float64]
     jaw: float
     mode: str  # 'servo' (controller), 'trajectory' (Ruckig), 'hold' (braking/holding), 'idle'
+    # The task asks the estimator to forget the needle and start over from a full-image search (a moving
+    # grasp abandoned because the estimate jumped: `TaskConfig.moving_reacquire_on_jump`).
+    reacquire: bool = False

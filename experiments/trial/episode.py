@@ -112,6 +112,9 @@ class Episode:
                 o.on_frame(frame, self.estimate, self.task.state)
         # A correction refused as implausible withholds the estimate: the task holds (docs/tool-feedback.md).
         out = self.task.step(t, None if self.tool is not None and self.tool.refused else self.estimate)
+        if out.reacquire:  # the task distrusts the track (a moving grasp abandoned on a jump): start over
+            self.pipeline.reset()
+            self.estimate = None
         state = self.task.state
         if state is not self._state:
             if state is TaskState.VERIFY:

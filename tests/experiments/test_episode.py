@@ -78,6 +78,9 @@ class Pipeline:
         self.processed.append(t)
         return SimpleNamespace(t=t)
 
+    def reset(self) -> None:
+        self.processed.append(-1.0)  # a reset, in the order of the frames
+
 
 class Task:
     """Enters `script[tick]` at that tick's step; HOME -> FOLLOW on `start`."""
@@ -89,6 +92,7 @@ class Task:
         self.transitions: list[Transition] = []
         self.script, self.events = script, events
         self.estimates: list[Any] = []
+        self.reacquire_at: set[int] = set()  # ticks whose output asks the estimator to start over
         self._ticks = 0
 
     def _go(self, t: float, target: TaskState) -> None:
@@ -103,9 +107,10 @@ class Task:
         self.estimates.append(estimate)
         if self._ticks in self.script:
             self._go(t, self.script[self._ticks])
+        reacquire = self._ticks in self.reacquire_at
         self._ticks += 1
         jaw = self.cfg.jaw_closed_rad if self.state is TaskState.CLOSE else -0.1  # closed once in CLOSE
-        return TaskOutput(t, self.state, np.full(6, t), jaw, "servo")
+        return TaskOutput(t, self.state, np.full(6, t), jaw, "servo", reacquire=reacquire)
 
 
 class Assistant:
@@ -190,6 +195,16 @@ def test_each_new_frame_is_estimated_once_and_the_latest_estimate_is_used_betwee
                                                            for k in range(10)])
     # Observers see each frame with the task's state before that tick's step.
     assert p.observer.frames == [(0, TaskState.FOLLOW), (1, TaskState.FOLLOW), (2, TaskState.FOLLOW)]
+
+
+def test_a_task_that_distrusts_the_track_resets_the_estimator_and_waits_for_the_next_frame() -> None:
+    ep, p = _episode({9: TaskState.DONE})
+    p.task.reacquire_at = {5}
+    ep.run()
+    dt_frame = FRAME_EVERY_TICKS * PERIOD_S
+    assert p.pipeline.processed == pytest.approx([0.0, dt_frame, -1.0, 2 * dt_frame])
+    assert p.task.estimates[6] is None and p.task.estimates[7] is None  # no estimate until frame 2
+    assert p.task.estimates[8].t == pytest.approx(2 * dt_frame)
 
 
 def test_the_time_budget_ends_the_episode_in_its_state() -> None:

@@ -195,3 +195,41 @@ def test_a_jumping_estimate_is_not_followed_and_ends_the_approach(psm: PSM) -> N
     held = [o for o in outs if jump["t"] + 0.01 <= o.t < back.t]
     assert held
     assert all(o.mode == "hold" for o in held)
+    # The abandon asks the estimator to start over, once; the grasp is planned again only on fresh tracking.
+    asked = [o.t for o in outs if o.reacquire]
+    assert asked == [pytest.approx(back.t, abs=DT / 2)]
+    replan = next(tr for tr in task.transitions if tr.t > back.t and tr.target is TaskState.PLAN)
+    assert replan.t - back.t == pytest.approx(task.cfg.moving_track_s, abs=2 * DT)
+
+
+def test_an_abandon_for_time_or_with_reacquire_off_keeps_the_estimators_track(psm: PSM) -> None:
+    task = make_moving_task(psm, moving_close_tolerance_m=1e-5, moving_grasp_timeout_s=1.0, follow_timeout_s=60.0)
+    outs = run(task, psm, moving_script(psm), 4.0)
+    assert "not within the closing tolerance" in task.transitions[4].reason
+    assert not any(o.reacquire for o in outs)
+    jumped = make_moving_task(psm, moving_reacquire_on_jump=False, moving_grasp_timeout_s=60.0,
+                              moving_close_tolerance_m=1e-5)
+    outs = run(jumped, psm, lambda t, task: moving_estimate(t, CENTRE_RC + (0.01 if t > 2.0 else 0.0), V_NEEDLE_RC),
+               3.0)
+    assert any("jumped" in tr.reason for tr in jumped.transitions)
+    assert not any(o.reacquire for o in outs)
+
+
+def test_a_needle_lost_in_follow_brings_the_tip_home_until_it_is_seen_again(psm: PSM) -> None:
+    """No estimate from 1.5 to 5 s: the arm holds for `moving_lost_home_s`, then servoes the tip back to
+    where it started; seen again, it follows the needle."""
+    def script(t: float, task: PickupTask) -> NeedleEstimate | None:
+        return None if 1.5 <= t < 5.0 else moving_estimate(t, CENTRE_RC, np.zeros(3))
+
+    task = make_moving_task(psm, moving_track_s=60.0, follow_timeout_s=60.0)  # never plans: FOLLOW only
+    outs = run(task, psm, script, 6.0)
+    home = psm.fk(psm.q_home)[:3, 3]
+    tip = {round(o.t, 3): psm.fk(o.q)[:3, 3] for o in outs}
+    assert np.linalg.norm(tip[1.5] - home) > 0.01  # it had followed the needle away from home
+    wait_s = task.cfg.moving_lost_home_s
+    assert all(o.mode == "hold" for o in outs if 1.5 < o.t < 1.5 + wait_s - DT)
+    assert all(o.mode == "servo" for o in outs if 1.5 + wait_s + DT < o.t < 5.0)
+    assert np.linalg.norm(tip[4.999] - home) < 1e-3
+    assert np.linalg.norm(tip[6.0] - home) > 0.01  # following again
+    never = make_moving_task(psm, moving_track_s=60.0, follow_timeout_s=60.0, moving_lost_home_s=None)
+    assert all(o.mode == "hold" for o in run(never, psm, script, 4.0) if o.t > 1.5 + DT)
