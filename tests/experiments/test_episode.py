@@ -203,7 +203,7 @@ def test_a_task_that_distrusts_the_track_resets_the_estimator_and_waits_for_the_
     ep.run()
     dt_frame = FRAME_EVERY_TICKS * PERIOD_S
     assert p.pipeline.processed == pytest.approx([0.0, dt_frame, -1.0, 2 * dt_frame])
-    assert p.task.estimates[6] is None and p.task.estimates[7] is None  # no estimate until frame 2
+    assert p.task.estimates[6:8] == [None, None]  # no estimate until frame 2
     assert p.task.estimates[8].t == pytest.approx(2 * dt_frame)
 
 
