@@ -98,6 +98,10 @@ class MPCConfig:
     # jerk within s x the PSM's max_jerk (configs/psm_lnd400006.yaml: max_acceleration / 0.1 s).
     # 0.1 .. 100: below a tenth of the chosen limit no move settles within seconds; above 100x it does nothing.
     jerk_limit_scale: Float | None = Field(None, ge=0.1, le=100.0)
+    # With jerk_limit_scale: a limited command is streamed only if the arm could still stop from it, at the
+    # jerk limit, inside the filter's joint limits, cone and box; else those joints brake at the jerk limit
+    # (servo.stop_guard), so the filter's one-tick cuts need not act. Off: as before.
+    stop_guard: Bool = True
 
 
 @config_dataclass

@@ -23,6 +23,7 @@ from servo.dls import DLSLaw
 from servo.jerk import JerkLimiter
 from servo.qp import OSQP_INFTY, InPlaceQP, osqp_settings
 from servo.safety import SafetyFilter
+from servo.stop_guard import StopGuard
 from servo.types import CommandSource, ServoTarget
 
 # Sizes on which OSQP's tolerance acts for the cone [cos] and workspace [m] rows: eps 1e-3 of them is
@@ -389,6 +390,8 @@ class MPCController(Controller):
         self.jerk = None if cfg.jerk_limit_scale is None else JerkLimiter(
             psm.max_acceleration, cfg.jerk_limit_scale * psm.max_jerk, self.dt)
         self._v_aim = self.safety.v_max - (0.0 if self.jerk is None else self.jerk.j_max * self.dt ** 2)
+        self.stop_guard = None if self.jerk is None or not cfg.stop_guard else StopGuard(
+            self.jerk, self.safety.lower, self.safety.upper, self.safety.violation)
 
     def _on_reset(self) -> None:
         self._cold = True
@@ -427,7 +430,8 @@ class MPCController(Controller):
         # Aimed inside the velocity limit by the limiter's largest one-period overshoot (j dt^2), so that
         # the filter need never trim the limited command there: a trim of 1e-3 v_max in one tick would be a
         # jerk spike of ~12x the limit at 500 Hz.
-        return self.jerk.next_velocity(self._qd, self._qdd, np.clip(qd, -self._v_aim, self._v_aim))
+        v = self.jerk.next_velocity(self._qd, self._qdd, np.clip(qd, -self._v_aim, self._v_aim))
+        return v if self.stop_guard is None else self.stop_guard.apply(self._q, self._qd, self._qdd, v)
 
     def _active_rows(self, x: NDArray[np.float64], A_nz: NDArray[np.float64], lo: NDArray[np.float64],
                      hi: NDArray[np.float64]) -> int:
