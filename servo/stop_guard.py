@@ -79,8 +79,6 @@ class StopGuard:
         self.limiter = limiter
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.violation = violation
-        self.brakes = 0  # commands changed, for the records
-        self.last_rule: str | None = None
 
     def stop_margin(self, v: Array) -> Array:
         """Slack [rad, m] between the continuous stop and the limiter's discrete one: a period's travel at
@@ -100,23 +98,15 @@ class StopGuard:
         rest = self.rest_point(q, v_prev, v)
         m = self.stop_margin(v)
         out = (rest > self.upper - m) | (rest < self.lower + m)
-        rule = None
         if out.any():
             v = np.where(out, self._brake(v_prev, a_prev), v)
             rest = self.rest_point(q, v_prev, v)
-            rule = "joint"
-        box = self.violation(np.clip(rest, self.lower, self.upper))
-        if box is not None and not box.startswith("joint:"):
-            brake = self._brake(v_prev, a_prev)
-            if box == "rcm_cone":
-                v = v.copy()
-                v[CONE_JOINTS] = brake[CONE_JOINTS]
-            else:
-                v = brake
-            rule = box
-        if rule is not None:
-            self.brakes += 1
-        self.last_rule = rule
+        rule = self.violation(np.clip(rest, self.lower, self.upper))  # the joints are handled above
+        if rule == "rcm_cone":
+            v = v.copy()
+            v[CONE_JOINTS] = self._brake(v_prev, a_prev)[CONE_JOINTS]
+        elif rule is not None and not rule.startswith("joint:"):
+            v = self._brake(v_prev, a_prev)
         return v
 
     def _brake(self, v_prev: Array, a_prev: Array) -> Array:
