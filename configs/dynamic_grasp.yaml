@@ -35,7 +35,9 @@ assistant:
 servo:
   control_rate_hz: 500.0       # the simulator's control rate
   mpc:
-    jerk_limit_scale: 1.0      # jerk-bounded MPC setpoints at the PSM's max_jerk (servo.config.MPCConfig)
+    # Jerk-bounded MPC setpoints at 1.9x the PSM's max_jerk: the issue's bound of 2x, less 5 %. At 1.0x the
+    # limiter's lag outside the solve made the approach ring (docs/moving-grasp.md#the-limiters-scale).
+    jerk_limit_scale: 1.9
 task:
   grasp_moving: true           # grasp the moving needle in closed loop (no wait for stillness)
   predict_target: true         # the MPC tracks the needle filter's constant-velocity prediction

@@ -140,6 +140,9 @@ def test_the_moving_needle_configs_move_it_as_their_comments_say() -> None:
     cfg = build(JOBS["pickup_trial"][0], read_yaml(CONFIGS / "dynamic_grasp.yaml"))
     assert cfg.assistant.wander_s > cfg.time_budget_s  # never still before VERIFY releases it
     assert cfg.task.grasp_moving
-    for name in ("limits_edge.yaml", "fast_follow.yaml", "dynamic_grasp.yaml"):
+    for name in ("limits_edge.yaml", "fast_follow.yaml", "dynamic_grasp.yaml", "ablation_dls_vs_mpc.yaml"):
         c = build(JOBS["pickup_trial"][0], read_yaml(CONFIGS / name))
-        assert (c.controller, c.seed, c.servo.mpc.jerk_limit_scale) == ("both", 0, 1.0), name
+        assert (c.controller, c.seed) == ("both", 0), name
+        # The bound on the MPC's stream is 2x the PSM's max_jerk; the limiter keeps it exactly.
+        assert c.servo.mpc.jerk_limit_scale is not None, name
+        assert c.servo.mpc.jerk_limit_scale < 2.0, name

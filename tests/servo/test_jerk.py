@@ -154,3 +154,44 @@ def test_a_path_after_a_jerk_limited_hold_keeps_the_stream_jerk_bounded(psm: PSM
         qs.append(task.step(t, estimate(t, c, still=t > 0.3)).q)
     assert task.state is TaskState.GRASP
     assert np.max(_third_difference(np.array(qs), cfg.dt) / psm.max_jerk) <= 1.0 + 1e-6
+
+
+def _track_hand(psm: PSM, law: str, jerk_scale: float | None, seconds: float = 6.0) -> tuple[float, float]:
+    """RMS [m] of the tip against a hand-like goal (three sinusoids of 4-8 mm at 0.45-0.9 Hz, the wander of
+    configs/dynamic_grasp.yaml) seen at 25 Hz with 0.4 mm and 3 mm/s noise, carried between frames by
+    its frame's velocity (the task's prediction); and the share of ticks where the jerk limit binds."""
+    cfg = ServoConfig(control_rate_hz=500.0, mpc=MPCConfig(jerk_limit_scale=jerk_scale))
+    ctrl = make_controller(law, cfg, psm)
+    ctrl.reset(psm.q_home)
+    p0 = psm.fk(psm.q_home)[:3, 3]
+    amp, hz = np.array([0.008, 0.006, 0.004]), np.array([0.7, 0.45, 0.9])
+    rng = np.random.default_rng(0)
+    per_frame = round(cfg.control_rate_hz / 25.0)
+    errors, qs = [], []
+    for k in range(round(seconds / cfg.dt)):
+        t = k * cfg.dt
+        if k % per_frame == 0:
+            t_frame = t
+            p_frame = p0 + amp * np.sin(2 * np.pi * hz * t) + rng.normal(0.0, 0.0004, 3)
+            v_frame = amp * 2 * np.pi * hz * np.cos(2 * np.pi * hz * t) + rng.normal(0.0, 0.003, 3)
+        q = ctrl.step(ServoTarget.position(p_frame + v_frame * (t - t_frame)).moving(v_frame, None)).q
+        qs.append(q)
+        if t > 1.0:  # past the first approach
+            errors.append(np.linalg.norm(psm.fk(q)[:3, 3] - (p0 + amp * np.sin(2 * np.pi * hz * t))))
+    jerk = _third_difference(np.array(qs), cfg.dt)[round(1.0 / cfg.dt):] / psm.max_jerk
+    binds = 0.0 if jerk_scale is None else float(np.mean(jerk.max(axis=1) >= 0.99 * jerk_scale))
+    return float(np.sqrt(np.mean(np.square(errors)))), binds
+
+
+def test_at_the_configs_scale_the_mpc_follows_a_hand_seen_at_25_hz_better_than_dls(psm: PSM) -> None:
+    """The scenario configs' 1.9x (docs/moving-grasp.md#the-limiters-scale): the MPC's prediction keeps the
+    tip within half of DLS's v tau lag of the hand. At 1.0x the limiter, after the solve, makes the loop
+    ring: the test can fail, and shows the weakness kept (the limit binds on most ticks at either scale)."""
+    mpc_rms, binds = _track_hand(psm, "mpc", 1.9)
+    dls_rms, _ = _track_hand(psm, "dls", None)
+    ringing_rms, binds_1x = _track_hand(psm, "mpc", 1.0)
+    assert mpc_rms <= 0.5 * dls_rms
+    assert mpc_rms <= 0.003
+    assert ringing_rms >= 2.0 * dls_rms  # 1.0x: ~10 mm RMS against DLS's ~5
+    assert binds > 0.5  # ADMM's per-tick tolerance alone is ~50x the limit: the limiter is always at work
+    assert binds_1x > 0.5
