@@ -26,7 +26,7 @@ assistant:                     # as in approach_grasp_40.yaml
 servo:
   control_rate_hz: 500.0
   mpc:
-    jerk_limit_scale: 1.9      # issue 16: as configs/dynamic_grasp.yaml (docs/moving-grasp.md#the-limiters-scale)
+    jerk_limit_scale: 1.5      # issue 16: as configs/dynamic_grasp.yaml (docs/moving-grasp.md#the-limiters-scale)
 task:
   still_hold_s: 0.5
   follow_timeout_s: 15.0

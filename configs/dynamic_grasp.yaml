@@ -35,9 +35,10 @@ assistant:
 servo:
   control_rate_hz: 500.0       # the simulator's control rate
   mpc:
-    # Jerk-bounded MPC setpoints at 1.9x the PSM's max_jerk: the issue's bound of 2x, less 5 %. At 1.0x the
-    # limiter's lag outside the solve made the approach ring (docs/moving-grasp.md#the-limiters-scale).
-    jerk_limit_scale: 1.9
+    # Jerk-bounded MPC setpoints at 1.5x the PSM's max_jerk (the issue allows 2x). At 1.0x the limiter's lag
+    # outside the solve made the approach ring; at 1.5x and 1.9x it does not, and of the two only 1.5x met
+    # both of the issue's targets here, on seed 0 (docs/moving-grasp.md#the-limiters-scale).
+    jerk_limit_scale: 1.5
 task:
   grasp_moving: true           # grasp the moving needle in closed loop (no wait for stillness)
   predict_target: true         # the MPC tracks the needle filter's constant-velocity prediction

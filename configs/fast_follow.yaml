@@ -40,7 +40,7 @@ assistant:
 servo:
   control_rate_hz: 500.0       # the simulator's control rate
   mpc:
-    jerk_limit_scale: 1.9      # as configs/dynamic_grasp.yaml (docs/moving-grasp.md#the-limiters-scale)
+    jerk_limit_scale: 1.5      # as configs/dynamic_grasp.yaml (docs/moving-grasp.md#the-limiters-scale)
 task:
   predict_target: true         # FOLLOW hands the MPC the needle filter's velocity (ServoTarget.v_rc)
   still_hold_s: 0.5            # as the ablation: the still protocol at the end

@@ -63,7 +63,7 @@ servo:
     workspace_lower_rc: [-0.15, -0.10, -0.22]
     workspace_upper_rc: [0.0116, 0.10, -0.06]
   mpc:
-    jerk_limit_scale: 1.9      # as configs/dynamic_grasp.yaml (docs/moving-grasp.md#the-limiters-scale)
+    jerk_limit_scale: 1.5      # as configs/dynamic_grasp.yaml (docs/moving-grasp.md#the-limiters-scale)
 task:                          # as configs/ablation_dls_vs_mpc.yaml
   still_hold_s: 0.5
   follow_timeout_s: 15.0

@@ -82,7 +82,7 @@ def predicted_reference_item(psm: PSM) -> Item:
     from servo.config import MPCConfig, ServoConfig
     from servo.types import ServoTarget
 
-    cfg = ServoConfig(mpc=MPCConfig(horizon=10, jerk_limit_scale=1.9))  # as the issue-16 scenario configs
+    cfg = ServoConfig(mpc=MPCConfig(horizon=10, jerk_limit_scale=1.5))  # as the issue-16 scenario configs
     ctrl = make_controller("mpc", cfg, psm)
     ctrl.reset(psm.q_home)
     T0 = psm.fk(psm.q_home)
