@@ -183,15 +183,23 @@ def _track_hand(psm: PSM, law: str, jerk_scale: float | None, seconds: float = 6
     return float(np.sqrt(np.mean(np.square(errors)))), binds
 
 
+@pytest.fixture(scope="module")
+def hand_baselines(psm: PSM) -> tuple[float, float, float]:
+    """DLS's tip RMS on `_track_hand`'s goal, and the MPC's at 1.0x with the share of ticks its limit binds."""
+    dls_rms, _ = _track_hand(psm, "dls", None)
+    ringing_rms, binds_1x = _track_hand(psm, "mpc", 1.0)
+    return dls_rms, ringing_rms, binds_1x
+
+
 @pytest.mark.parametrize("scale", [1.5, 1.9])
-def test_from_1_5x_the_mpc_follows_a_hand_seen_at_25_hz_better_than_dls(psm: PSM, scale: float) -> None:
+def test_from_1_5x_the_mpc_follows_a_hand_seen_at_25_hz_better_than_dls(
+        psm: PSM, hand_baselines: tuple[float, float, float], scale: float) -> None:
     """The scenario configs' 1.5x, and 1.9x (docs/moving-grasp.md#the-limiters-scale): the MPC's prediction
     keeps the tip well inside DLS's v tau lag of the hand (2.6 and 2.2 mm RMS against 4.8). At 1.0x the
     limiter, after the solve, makes the loop ring: the test can fail, and shows the weakness kept (the
     limit binds on most ticks at every scale)."""
     mpc_rms, binds = _track_hand(psm, "mpc", scale)
-    dls_rms, _ = _track_hand(psm, "dls", None)
-    ringing_rms, binds_1x = _track_hand(psm, "mpc", 1.0)
+    dls_rms, ringing_rms, binds_1x = hand_baselines
     assert mpc_rms <= 0.6 * dls_rms
     assert mpc_rms <= 0.003
     assert ringing_rms >= 2.0 * dls_rms  # 1.0x: ~10 mm RMS against DLS's ~5
