@@ -15,7 +15,8 @@
 job: pickup_trial
 seed: 0
 trials: 40                     # x 2 controllers = 80 simulated trials: 40 as the paper's §IV-B count
-sim_config: sim_gap_fast.yaml  # the reality gap of sim_gap.yaml (issue 16), rendered for batch runs (3x faster)
+sim_config: sim_gap_fast_hand.yaml  # the reality gap of sim_gap.yaml (issue 16), rendered for batch runs, and the
+                                    # assistant's compliant hand: the hand-off (docs/moving-grasp.md)
 controller: both
 time_budget_s: 30.0            # as the ablation; the moving grasp needs no still hold
 picture: true

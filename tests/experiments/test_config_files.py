@@ -140,6 +140,9 @@ def test_the_moving_needle_configs_move_it_as_their_comments_say() -> None:
     cfg = build(JOBS["pickup_trial"][0], read_yaml(CONFIGS / "dynamic_grasp.yaml"))
     assert cfg.assistant.wander_s > cfg.time_budget_s  # never still before VERIFY releases it
     assert cfg.task.grasp_moving
+    # The hand-off: the arm brakes after the grip, and only a hand's compliance goes with it (MuJoCo's weld
+    # squeezed the wire out: tests/sim_bridge/test_compliant_assistant.py).
+    assert load_sim_config(cfg.sim_config).grasper.hold == "compliant"
     for name in ("limits_edge.yaml", "fast_follow.yaml", "dynamic_grasp.yaml", "ablation_dls_vs_mpc.yaml"):
         c = build(JOBS["pickup_trial"][0], read_yaml(CONFIGS / name))
         assert (c.controller, c.seed) == ("both", 0), name

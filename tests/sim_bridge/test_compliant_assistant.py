@@ -79,6 +79,57 @@ def test_the_compliant_hand_yields_to_an_off_centre_close_where_the_stiffest_wel
     assert min(contacts) == 0  # one blade stalled on the wire, the other never reached it
 
 
+def drag_after_grip(world: SimWorld, drag_ws: np.ndarray, duration: float = 0.17) -> tuple[int, int]:
+    """A centred close; on the first tick both blades touch the wire the arm carries on by `drag_ws` [m]
+    (world) over `duration` [s] while the hand holds still, as the moving grasp's arm brakes after the grip
+    (docs/moving-grasp.md, "The assistant in a hand-off"); then the jaw closes on and settles 0.3 s, the
+    hand lets go, 0.5 s. Returns the blades' contacts at the end."""
+    world.reset()
+    psm = PSM.default()
+    T_rw = inverse(world.ground_truth.T_world_rc())
+    T_grasp = grasp_pose_world(world, FRACTION)
+    T_pre = T_grasp.copy()
+    T_pre[:3, 3] -= 0.015 * T_grasp[:3, 2]
+    q = dls_ik(psm, T_rw @ T_pre, world.arm.measured_js().position)
+    world.arm.move_jp(q)
+    world.arm.jaw.move_jp(math.radians(60.0))
+    while world.arm.is_busy() or world.arm.jaw.is_busy():
+        world.tick()
+    q = stream_line(world, psm, T_rw @ T_pre, T_rw @ T_grasp, q, 0.8)
+    world.run_for(0.1)
+    gt = world.ground_truth
+    world.arm.jaw.move_jp(math.radians(-20.0))
+    while min(gt.jaw_needle_contacts()) == 0 and world.arm.jaw.is_busy():
+        world.tick()
+    assert min(gt.jaw_needle_contacts()) > 0, "the jaws closed without gripping the wire"
+    T_end = T_grasp.copy()
+    T_end[:3, 3] += drag_ws
+    stream_line(world, psm, T_rw @ T_grasp, T_rw @ T_end, q, duration)
+    while world.arm.jaw.is_busy():
+        world.tick()
+    world.run_for(0.3)
+    world.grasper.release(world.clock.now())
+    world.run_for(0.5)
+    return gt.jaw_needle_contacts()
+
+
+def test_the_weld_hand_loses_a_needle_the_braking_arm_drags_and_the_compliant_hand_keeps_it():
+    """The moving grasp's arm, braking from ~25 mm/s after the grip, carried the gripped needle 1.7-2.8 mm
+    from a hand stopped dead (per-tick logs of two lost grasps, docs/moving-grasp.md). Scripted here: 3.5 mm
+    along world x in 0.17 s. MuJoCo's weld (~1 kN/m at this needle) squeezes the wire out of the jaws;
+    a hand's compliance (300 N/m) goes with the jaws, and both blades keep the wire. Measured: the weld lost
+    it at 3.5 and 5 mm along x (1.5 and 2.8 mm held); the compliant hand held 0-5 mm along x, x+y, x+z, -x."""
+    drag = np.array([0.0035, 0.0, 0.0])
+    cfg = load_sim_config("sim_gap_fast.yaml")
+    with SimWorld(cfg) as weld:
+        assert weld.cfg.grasper.hold == "weld"
+        assert min(drag_after_grip(weld, drag)) == 0  # squeezed out: the needle fell when the hand let go
+    with SimWorld(dataclasses.replace(cfg, grasper=dataclasses.replace(cfg.grasper, hold="compliant"))) as hand:
+        a, b = drag_after_grip(hand, drag)
+    assert a > 0
+    assert b > 0
+
+
 def test_the_compliant_hand_has_the_configured_stiffness(hard):
     """A steady force on the needle displaces it by F / k (the rigid hand-needle weld adds < 0.1 %)."""
     hard.reset()
