@@ -48,6 +48,22 @@ def stream_line(world: SimWorld, psm: PSM, T_rc_ws0: np.ndarray, T_rc_ws1: np.nd
     return q
 
 
+def approach_open(world: SimWorld, psm: PSM, T_rw: np.ndarray, T_grasp: np.ndarray,
+                  open_deg: float = 60.0) -> np.ndarray:
+    """To the pre-grasp 15 mm back along the grasp's z with the jaws open `open_deg`, then a straight line
+    onto `T_grasp` (world) in 0.8 s and 0.1 s at rest; returns the joints there."""
+    T_pre = T_grasp.copy()
+    T_pre[:3, 3] = T_grasp[:3, 3] - 0.015 * T_grasp[:3, 2]
+    q_pre = dls_ik(psm, T_rw @ T_pre, world.arm.measured_js().position)
+    world.arm.move_jp(q_pre)
+    world.arm.jaw.move_jp(math.radians(open_deg))
+    while world.arm.is_busy() or world.arm.jaw.is_busy():
+        world.tick()
+    q = stream_line(world, psm, T_rw @ T_pre, T_rw @ T_grasp, q_pre, 0.8)
+    world.run_for(0.1)
+    return q
+
+
 def scripted_grasp(world: SimWorld, fraction_from_tip: float, offset_world: np.ndarray | None = None,
                    lift: float = 0.010, hold: float = 1.0) -> dict[str, float]:
     """Approach, close, release, lift `lift` [m] along world z, hold `hold` [s]. Returns drift numbers."""
@@ -55,16 +71,7 @@ def scripted_grasp(world: SimWorld, fraction_from_tip: float, offset_world: np.n
     T_wr = world.ground_truth.T_world_rc()
     T_rw = inverse(T_wr)
     T_grasp = grasp_pose_world(world, fraction_from_tip, offset_world=offset_world)
-    T_pre = T_grasp.copy()
-    T_pre[:3, 3] = T_grasp[:3, 3] - 0.015 * T_grasp[:3, 2]
-    q0 = world.arm.measured_js().position
-    q_pre = dls_ik(psm, T_rw @ T_pre, q0)
-    world.arm.move_jp(q_pre)
-    world.arm.jaw.move_jp(math.radians(60))
-    while world.arm.is_busy() or world.arm.jaw.is_busy():
-        world.tick()
-    q = stream_line(world, psm, T_rw @ T_pre, T_rw @ T_grasp, q_pre, 0.8)
-    world.run_for(0.1)
+    q = approach_open(world, psm, T_rw, T_grasp)
     world.arm.jaw.move_jp(math.radians(-20))
     while world.arm.jaw.is_busy():
         world.tick()

@@ -21,7 +21,7 @@ from planner.frames import inverse
 from planner.kinematics import PSM
 from sim_bridge.config import load_sim_config
 from sim_bridge.world import SimWorld
-from tests.sim_bridge.helpers import dls_ik, grasp_pose_world, scripted_grasp, stream_line
+from tests.sim_bridge.helpers import approach_open, grasp_pose_world, scripted_grasp, stream_line
 
 FRACTION = 0.4  # arc fraction from the tip of the scripted grasps (as tests/sim_bridge/test_grasp.py)
 OFF_CENTRE = 0.003  # [m] along the jaws' closing direction
@@ -49,15 +49,7 @@ def close_off_centre(world: SimWorld, offset: float, open_deg: float = 75.0) -> 
     T_rw = inverse(world.ground_truth.T_world_rc())
     T_grasp = grasp_pose_world(world, FRACTION)
     T_grasp[:3, 3] += offset * T_grasp[:3, 1]
-    T_pre = T_grasp.copy()
-    T_pre[:3, 3] -= 0.015 * T_grasp[:3, 2]
-    q_pre = dls_ik(psm, T_rw @ T_pre, world.arm.measured_js().position)
-    world.arm.move_jp(q_pre)
-    world.arm.jaw.move_jp(math.radians(open_deg))
-    while world.arm.is_busy() or world.arm.jaw.is_busy():
-        world.tick()
-    stream_line(world, psm, T_rw @ T_pre, T_rw @ T_grasp, q_pre, 0.8)
-    world.run_for(0.1)
+    approach_open(world, psm, T_rw, T_grasp, open_deg)
     gt = world.ground_truth
     p0 = gt.T_world_needle()[:3, 3].copy()
     world.arm.jaw.move_jp(math.radians(-20))
@@ -88,15 +80,7 @@ def drag_after_grip(world: SimWorld, drag_ws: np.ndarray, duration: float = 0.17
     psm = PSM.default()
     T_rw = inverse(world.ground_truth.T_world_rc())
     T_grasp = grasp_pose_world(world, FRACTION)
-    T_pre = T_grasp.copy()
-    T_pre[:3, 3] -= 0.015 * T_grasp[:3, 2]
-    q = dls_ik(psm, T_rw @ T_pre, world.arm.measured_js().position)
-    world.arm.move_jp(q)
-    world.arm.jaw.move_jp(math.radians(60.0))
-    while world.arm.is_busy() or world.arm.jaw.is_busy():
-        world.tick()
-    q = stream_line(world, psm, T_rw @ T_pre, T_rw @ T_grasp, q, 0.8)
-    world.run_for(0.1)
+    q = approach_open(world, psm, T_rw, T_grasp)
     gt = world.ground_truth
     world.arm.jaw.move_jp(math.radians(-20.0))
     while min(gt.jaw_needle_contacts()) == 0 and world.arm.jaw.is_busy():
